@@ -16,6 +16,8 @@ Every mesh built or loaded here goes through :func:`validate_mesh`, which raises
 """
 from __future__ import annotations
 
+import contextlib
+import io
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -353,9 +355,13 @@ def load_mesh(path) -> SurfaceMesh:
     if not path.is_file():
         raise MeshError(f"{path}: mesh file not found")
     try:
-        m = meshio.read(path)
-    except Exception as exc:  # meshio raises many types for garbage input
-        raise MeshError(f"{path}: cannot be read as a mesh ({type(exc).__name__}: {exc})") from None
+        # meshio raises many exception types for garbage input, and for some
+        # formats prints an error and calls sys.exit: catch that too.
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            m = meshio.read(path)
+    except (Exception, SystemExit) as exc:
+        detail = f"{type(exc).__name__}: {exc}" if not isinstance(exc, SystemExit) else "unrecognised content"
+        raise MeshError(f"{path}: cannot be read as a mesh ({detail})") from None
     tris = [c.data for c in m.cells if c.type == "triangle"]
     if not tris:
         kinds = sorted({c.type for c in m.cells}) or ["none"]
