@@ -97,7 +97,7 @@ class Renderer:
 
     def __init__(self, view="side", window_size=(600, 600), extent=2.2, center=(0.0, 0.0, 0.0),
                  marker_radius=0.06, marker_color=MARKER_COLOR, cmap="viridis", clim=None,
-                 scalars_name="", show_flow=True, background="white"):
+                 scalars_name="", show_flow=True, background="white", show_scalar_bar=True):
         if view not in VIEWS:
             raise ValueError(f"view must be one of {list(VIEWS)}, got {view!r}")
         pv = _pv()
@@ -105,7 +105,8 @@ class Renderer:
         self.center = np.asarray(center, float)
         self.window_size = tuple(int(v) for v in window_size)
         self.opts = dict(marker_radius=marker_radius, marker_color=marker_color, cmap=cmap,
-                         clim=clim, scalars_name=scalars_name, show_flow=show_flow)
+                         clim=clim, scalars_name=scalars_name, show_flow=show_flow,
+                         show_scalar_bar=show_scalar_bar)
         self.background = background
         self._plotter = pv.Plotter(off_screen=True, window_size=self.window_size)
 
@@ -138,6 +139,10 @@ class Renderer:
         p = self._plotter
         p.suppress_rendering = True  # no render per added actor; one at the screenshot
         p.clear_actors()             # keeps the light kit (clear() would drop the lights)
+        # forget the previous frame's colour bar too: clear_actors removed its actor, and a
+        # stale registry entry would stop add_mesh from drawing a new one (and would widen
+        # the bar's range to the union of all frames' ranges)
+        p.scalar_bars.clear()
         p.set_background(self.background)
         o = self.opts
         surf = pv.PolyData.from_regular_faces(np.asarray(points, float), np.asarray(triangles, np.int64))
@@ -154,7 +159,7 @@ class Renderer:
                 raise ValueError(f"scalars must have one value per point ({surf.n_points}) or per "
                                  f"triangle ({surf.n_cells}), got {vals.shape[0]}")
             p.add_mesh(surf, scalars=name, cmap=o["cmap"], clim=o["clim"], smooth_shading=True,
-                       specular=0.2, scalar_bar_args=dict(title=name, color="black", vertical=True,
+                       specular=0.2, show_scalar_bar=o["show_scalar_bar"], scalar_bar_args=dict(title=name, color="black", vertical=True,
                                                           position_x=0.86, position_y=0.25, height=0.5))
         if markers is not None and len(markers):
             m = np.atleast_2d(np.asarray(markers, float))
@@ -205,7 +210,8 @@ def render_mesh(points, triangles, markers=None, view="side", scalars=None, file
     write too.  window_size: (width, height) pixels.  time_label: a number (shown as
     "t = 12.50") or a string.  options: ``extent`` (half-height of the view, default
     2.2 a), ``center``, ``marker_radius`` (0.06 a), ``marker_color``, ``cmap``,
-    ``clim`` (fix it to compare frames), ``scalars_name``, ``show_flow`` (True).
+    ``clim`` (fix it to compare frames), ``scalars_name``, ``show_flow`` (True),
+    ``show_scalar_bar`` (True; the colour bar of ``scalars``).
     """
     with Renderer(view, window_size, **options) as r:
         return r.render(points, triangles, markers, scalars, time_label, file)
