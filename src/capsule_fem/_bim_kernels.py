@@ -1,0 +1,341 @@
+"""Numba quadrature of the Stokes single and double layers at the nodes of a flat-triangle
+P1 surface (no knowledge of scenes, flows or solvers).
+
+Notation: nodes x_j (N, 3), triangles (M, 3) outward CCW, P1 densities at the nodes.
+Unnormalised layers (the solver applies 1/(8 pi) and 1/(4 pi)):
+
+    S[f](x_i) = Int G(x - x_i) . f(x) dS(x)
+    K[q](x_i) = PV Int (q(x) - q(x_i)) . T(x - x_i) . n(x) dS(x)       (singularity subtracted)
+
+so that the double layer of the design notes is D[q] = K[q] / (4 pi) - q(x_i)
+(PV Int T . n dS = -4 pi I on a closed surface).
+
+Quadrature (the "point sum + local correction" split):
+
+* Far triangles: the 3-point vertex rule Int_t g dS ~ (A_t / 3) sum_a g(x_a).  Summed over
+  triangles this is a point sum over nodes with weights w_j = lumped area (single layer) or
+  area vectors a_j = sum_t A_t n_t / 3 (double layer): one O(N^2) loop, the same as the bare
+  point-Stokeslet floor.
+* Triangles containing the target (single layer): the Duffy map from the target vertex,
+  x = x_i + u (x_1 - x_i) + u v (x_2 - x_1), cancels the 1/r singularity; the u-integral of
+  the P1 density is done exactly, leaving a smooth 1-D Gauss-Legendre integral in v.  The
+  point sum's vertex-rule value for those triangles is subtracted.
+* Triangles containing the target (double layer): exactly zero (the flat triangle contains
+  x_i, so r . n_t = 0); the vertex rule also gives zero, so no correction is needed.
+* Near triangles of the single layer (listed per target by the caller, with the vertex
+  nearest the target first): a conical-product Gauss rule on the Duffy map from that vertex,
+  minus the vertex-rule value.  The double layer gets no near correction: its subtracted
+  integrand is bounded and the vertex rule is already O(h^2) there (a 1-ring correction
+  changed its error by 2 %, measured at levels 2 and 3).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from .kernels import stokeslet_dot, stresslet_dot
+
+FOUR_PI = 4.0 * np.pi
+
+
+@njit(cache=True)
+def nodal_geometry(x, tris, w, a):
+    """Lumped P1 nodal areas w (N,) and nodal area vectors a (N, 3) = sum_t A_t n_t / 3."""
+    w[:] = 0.0
+    a[:] = 0.0
+    for t in range(tris.shape[0]):
+        i0, i1, i2 = tris[t, 0], tris[t, 1], tris[t, 2]
+        e10 = x[i1, 0] - x[i0, 0]; e11 = x[i1, 1] - x[i0, 1]; e12 = x[i1, 2] - x[i0, 2]
+        e20 = x[i2, 0] - x[i0, 0]; e21 = x[i2, 1] - x[i0, 1]; e22 = x[i2, 2] - x[i0, 2]
+        c0 = e11 * e22 - e12 * e21
+        c1 = e12 * e20 - e10 * e22
+        c2 = e10 * e21 - e11 * e20
+        area3 = 0.5 * np.sqrt(c0 * c0 + c1 * c1 + c2 * c2) / 3.0
+        for i in (i0, i1, i2):
+            w[i] += area3
+            a[i, 0] += c0 / 6.0
+            a[i, 1] += c1 / 6.0
+            a[i, 2] += c2 / 6.0
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def stokeslet_sum(x, g, out):
+    """out_i = sum_{j != i} G(x_j - x_i) . g_j  (the bare N^2 point-Stokeslet sum)."""
+    n = x.shape[0]
+    for i in prange(n):
+        xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+        s0 = 0.0; s1 = 0.0; s2 = 0.0
+        for j in range(n):
+            r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
+            d2 = r0 * r0 + r1 * r1 + r2 * r2
+            # the j == i term is excluded: d2 == 0 there, mask it branch-free
+            inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
+            inv = inv * (d2 != 0.0)
+            c = (r0 * g[j, 0] + r1 * g[j, 1] + r2 * g[j, 2]) * inv * inv * inv
+            s0 += g[j, 0] * inv + r0 * c
+            s1 += g[j, 1] * inv + r1 * c
+            s2 += g[j, 2] * inv + r2 * c
+        out[i, 0] = s0; out[i, 1] = s1; out[i, 2] = s2
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def stresslet_sum(x, a, q, out):
+    """out_i = sum_{j != i} (q_j - q_i) . T(x_j - x_i) . a_j   (vertex rule of K[q])."""
+    n = x.shape[0]
+    for i in prange(n):
+        xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+        qi0 = q[i, 0]; qi1 = q[i, 1]; qi2 = q[i, 2]
+        s0 = 0.0; s1 = 0.0; s2 = 0.0
+        for j in range(n):
+            r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
+            d2 = r0 * r0 + r1 * r1 + r2 * r2
+            inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
+            inv = inv * (d2 != 0.0)
+            inv2 = inv * inv
+            c = (-6.0 * ((q[j, 0] - qi0) * r0 + (q[j, 1] - qi1) * r1 + (q[j, 2] - qi2) * r2)
+                 * (r0 * a[j, 0] + r1 * a[j, 1] + r2 * a[j, 2]) * inv * inv2 * inv2)
+            s0 += r0 * c; s1 += r1 * c; s2 += r2 * c
+        out[i, 0] = s0; out[i, 1] = s1; out[i, 2] = s2
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def stresslet_matrix(x, a, mat):
+    """Dense (3N, 3N) matrix of q -> K[q] (vertex rule, singularity subtracted)."""
+    n = x.shape[0]
+    for i in prange(n):
+        xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+        d00 = 0.0; d01 = 0.0; d02 = 0.0; d11 = 0.0; d12 = 0.0; d22 = 0.0
+        for j in range(n):
+            if j == i:
+                continue
+            r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
+            d2 = r0 * r0 + r1 * r1 + r2 * r2
+            inv = 1.0 / np.sqrt(d2)
+            c = -6.0 * (r0 * a[j, 0] + r1 * a[j, 1] + r2 * a[j, 2]) * inv / (d2 * d2)
+            # block (i, j): out_i,k += c r_k r_m q_j,m  (symmetric 3x3)
+            b00 = c * r0 * r0; b01 = c * r0 * r1; b02 = c * r0 * r2
+            b11 = c * r1 * r1; b12 = c * r1 * r2; b22 = c * r2 * r2
+            mat[3 * i, 3 * j] = b00; mat[3 * i, 3 * j + 1] = b01; mat[3 * i, 3 * j + 2] = b02
+            mat[3 * i + 1, 3 * j] = b01; mat[3 * i + 1, 3 * j + 1] = b11; mat[3 * i + 1, 3 * j + 2] = b12
+            mat[3 * i + 2, 3 * j] = b02; mat[3 * i + 2, 3 * j + 1] = b12; mat[3 * i + 2, 3 * j + 2] = b22
+            d00 += b00; d01 += b01; d02 += b02; d11 += b11; d12 += b12; d22 += b22
+        mat[3 * i, 3 * i] = -d00; mat[3 * i, 3 * i + 1] = -d01; mat[3 * i, 3 * i + 2] = -d02
+        mat[3 * i + 1, 3 * i] = -d01; mat[3 * i + 1, 3 * i + 1] = -d11; mat[3 * i + 1, 3 * i + 2] = -d12
+        mat[3 * i + 2, 3 * i] = -d02; mat[3 * i + 2, 3 * i + 1] = -d12; mat[3 * i + 2, 3 * i + 2] = -d22
+
+
+@njit(cache=True)
+def _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, gv, gw):
+    """Self-triangle correction of node i (see stokeslet_self_correction)."""
+    nq = gv.shape[0]
+    s0 = 0.0; s1 = 0.0; s2 = 0.0
+    for k in range(ptr[i], ptr[i + 1]):
+        t = ring_tri[k]
+        c = ring_corner[k]
+        i1 = tris[t, (c + 1) % 3]
+        i2 = tris[t, (c + 2) % 3]
+        e10 = x[i1, 0] - x[i, 0]; e11 = x[i1, 1] - x[i, 1]; e12 = x[i1, 2] - x[i, 2]
+        e20 = x[i2, 0] - x[i, 0]; e21 = x[i2, 1] - x[i, 1]; e22 = x[i2, 2] - x[i, 2]
+        c0 = e11 * e22 - e12 * e21
+        c1 = e12 * e20 - e10 * e22
+        c2 = e10 * e21 - e11 * e20
+        area = 0.5 * np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        a0 = 0.0; a1 = 0.0; a2 = 0.0
+        for m in range(nq):
+            v = gv[m]
+            d0 = (1.0 - v) * e10 + v * e20
+            d1 = (1.0 - v) * e11 + v * e21
+            d2 = (1.0 - v) * e12 + v * e22
+            p0 = f[i, 0] + (1.0 - v) * f[i1, 0] + v * f[i2, 0]
+            p1 = f[i, 1] + (1.0 - v) * f[i1, 1] + v * f[i2, 1]
+            p2 = f[i, 2] + (1.0 - v) * f[i1, 2] + v * f[i2, 2]
+            g0, g1, g2 = stokeslet_dot(d0, d1, d2, p0, p1, p2)
+            a0 += gw[m] * g0; a1 += gw[m] * g1; a2 += gw[m] * g2
+        v10, v11, v12 = stokeslet_dot(e10, e11, e12, f[i1, 0], f[i1, 1], f[i1, 2])
+        v20, v21, v22 = stokeslet_dot(e20, e21, e22, f[i2, 0], f[i2, 1], f[i2, 2])
+        s0 += area * (a0 - (v10 + v20) / 3.0)
+        s1 += area * (a1 - (v11 + v21) / 3.0)
+        s2 += area * (a2 - (v12 + v22) / 3.0)
+    return s0, s1, s2
+
+
+@njit(cache=True, parallel=True)
+def stokeslet_self_correction(x, tris, ptr, ring_tri, ring_corner, f, gv, gw, out):
+    """out_i += sum over triangles t containing node i of
+    [Duffy-rule Int_t G(x - x_i) . f dS  -  vertex-rule value (A_t/3) sum_{a != i} G(x_a - x_i) . f_a].
+
+    ptr/ring_tri/ring_corner: CSR list of the triangles around each node and the corner
+    (0, 1, 2) the node occupies.  gv, gw: Gauss-Legendre nodes and weights on [0, 1].
+    Duffy with the u-integral exact: Int_t G . f dS = A Int_0^1 G(d(v)) . (f_i + (1-v) f_1 + v f_2) dv,
+    d(v) = (1 - v)(x_1 - x_i) + v (x_2 - x_i)  (G is homogeneous of degree -1).
+    """
+    for i in prange(x.shape[0]):
+        s0, s1, s2 = _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, gv, gw)
+        out[i, 0] += s0; out[i, 1] += s1; out[i, 2] += s2
+
+
+@njit(cache=True)
+def _near_target(i, x, ptr, near_vtx, f, gu, gw):
+    """Near-triangle correction of node i for the single layer.
+
+    near_vtx[k] = (j0, j1, j2): the k-th near triangle's vertices in CCW order starting at the
+    corner nearest the target (chosen once by the caller).  Conical-product Gauss rule on the
+    Duffy map x = x_j0 + u (x_j1 - x_j0) + u v (x_j2 - x_j1), Jacobian 2 A u, P1 density,
+    minus the vertex rule (A/3) sum_a G(x_a - x_i) . f_a that the point sum gave it.
+    """
+    nq = gu.shape[0]
+    s0 = 0.0; s1 = 0.0; s2 = 0.0
+    xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+    for k in range(ptr[i], ptr[i + 1]):
+        j0 = near_vtx[k, 0]; j1 = near_vtx[k, 1]; j2 = near_vtx[k, 2]
+        e10 = x[j1, 0] - x[j0, 0]; e11 = x[j1, 1] - x[j0, 1]; e12 = x[j1, 2] - x[j0, 2]
+        e20 = x[j2, 0] - x[j0, 0]; e21 = x[j2, 1] - x[j0, 1]; e22 = x[j2, 2] - x[j0, 2]
+        c0 = e11 * e22 - e12 * e21
+        c1 = e12 * e20 - e10 * e22
+        c2 = e10 * e21 - e11 * e20
+        jac = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)  # 2 A
+        h0 = x[j0, 0] - xi0; h1 = x[j0, 1] - xi1; h2 = x[j0, 2] - xi2
+        a0 = 0.0; a1 = 0.0; a2 = 0.0
+        for mu in range(nq):
+            u = gu[mu]
+            for mv in range(nq):
+                v = gu[mv]
+                wgt = gw[mu] * gw[mv] * u
+                b1 = u * (1.0 - v); b2 = u * v; b0 = 1.0 - u
+                r0 = h0 + b1 * e10 + b2 * e20
+                r1 = h1 + b1 * e11 + b2 * e21
+                r2 = h2 + b1 * e12 + b2 * e22
+                p0 = b0 * f[j0, 0] + b1 * f[j1, 0] + b2 * f[j2, 0]
+                p1 = b0 * f[j0, 1] + b1 * f[j1, 1] + b2 * f[j2, 1]
+                p2 = b0 * f[j0, 2] + b1 * f[j1, 2] + b2 * f[j2, 2]
+                g0, g1, g2 = stokeslet_dot(r0, r1, r2, p0, p1, p2)
+                a0 += wgt * g0; a1 += wgt * g1; a2 += wgt * g2
+        v00, v01, v02 = stokeslet_dot(h0, h1, h2, f[j0, 0], f[j0, 1], f[j0, 2])
+        v10, v11, v12 = stokeslet_dot(h0 + e10, h1 + e11, h2 + e12, f[j1, 0], f[j1, 1], f[j1, 2])
+        v20, v21, v22 = stokeslet_dot(h0 + e20, h1 + e21, h2 + e22, f[j2, 0], f[j2, 1], f[j2, 2])
+        s0 += jac * (a0 - (v00 + v10 + v20) / 6.0)
+        s1 += jac * (a1 - (v01 + v11 + v21) / 6.0)
+        s2 += jac * (a2 - (v02 + v12 + v22) / 6.0)
+    return s0, s1, s2
+
+
+@njit(cache=True, parallel=True)
+def near_correction(x, ptr, near_vtx, f, gu, gw, out):
+    """out_i += near-triangle correction of the single layer (see _near_target)."""
+    for i in prange(x.shape[0]):
+        s0, s1, s2 = _near_target(i, x, ptr, near_vtx, f, gu, gw)
+        out[i, 0] += s0; out[i, 1] += s1; out[i, 2] += s2
+
+
+@njit(cache=True, parallel=True)
+def stresslet_flux(x, a, out):
+    """out_i = sum_{j != i} T(x_j - x_i) . a_j  (3, 3) per node: the vertex rule of
+    PV Int T_ijk n_k dS, which is -4 pi I on a closed surface."""
+    n = x.shape[0]
+    for i in prange(n):
+        for p in range(3):
+            for m in range(3):
+                out[i, p, m] = 0.0
+        for j in range(n):
+            if j == i:
+                continue
+            r0 = x[j, 0] - x[i, 0]; r1 = x[j, 1] - x[i, 1]; r2 = x[j, 2] - x[i, 2]
+            d2 = r0 * r0 + r1 * r1 + r2 * r2
+            c = -6.0 * (r0 * a[j, 0] + r1 * a[j, 1] + r2 * a[j, 2]) / (d2 * d2 * np.sqrt(d2))
+            r = (r0, r1, r2)
+            for p in range(3):
+                for m in range(3):
+                    out[i, p, m] += c * r[p] * r[m]
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def single_layer(x, w, f, tris, ptr, ring_tri, ring_corner, gv, gw, nptr, near_vtx, gq, gqw, out):
+    """Fused S[f] at the nodes: point sum with weights w, self-triangle and near corrections
+    (one parallel launch; same arithmetic as stokeslet_sum + the two corrections)."""
+    n = x.shape[0]
+    for i in prange(n):
+        xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+        s0 = 0.0; s1 = 0.0; s2 = 0.0
+        for j in range(n):
+            r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
+            d2 = r0 * r0 + r1 * r1 + r2 * r2
+            inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
+            inv = inv * (d2 != 0.0) * w[j]
+            g0 = f[j, 0]; g1 = f[j, 1]; g2 = f[j, 2]
+            c = (r0 * g0 + r1 * g1 + r2 * g2) * inv / (d2 + (d2 == 0.0))
+            s0 += g0 * inv + r0 * c
+            s1 += g1 * inv + r1 * c
+            s2 += g2 * inv + r2 * c
+        a0, a1, a2 = _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, gv, gw)
+        b0, b1, b2 = _near_target(i, x, nptr, near_vtx, f, gq, gqw)
+        out[i, 0] = s0 + a0 + b0; out[i, 1] = s1 + a1 + b1; out[i, 2] = s2 + a2 + b2
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def dense_matvec(mat, u, out):
+    """out = mat @ u in Numba threads (keeps BLAS threads from contending with Numba's)."""
+    n = mat.shape[0]
+    for i in prange(n):
+        acc = 0.0
+        for j in range(n):
+            acc += mat[i, j] * u[j]
+        out[i] = acc
+
+
+@njit(cache=True)
+def rigid_modes(x, w, V):
+    """V (3N, 6): the rigid motions (translations e_k, rotations e_k x (x - c) about the
+    w-weighted centroid c), orthonormalised by modified Gram-Schmidt in <u, v> = sum_j w_j u_j.v_j."""
+    n = x.shape[0]
+    c0 = 0.0; c1 = 0.0; c2 = 0.0; ws = 0.0
+    for j in range(n):
+        c0 += w[j] * x[j, 0]; c1 += w[j] * x[j, 1]; c2 += w[j] * x[j, 2]; ws += w[j]
+    c0 /= ws; c1 /= ws; c2 /= ws
+    V[:, :] = 0.0
+    for j in range(n):
+        r0 = x[j, 0] - c0; r1 = x[j, 1] - c1; r2 = x[j, 2] - c2
+        V[3 * j, 0] = 1.0
+        V[3 * j + 1, 1] = 1.0
+        V[3 * j + 2, 2] = 1.0
+        # e_x cross r = (0, -r2, r1); e_y cross r = (r2, 0, -r0); e_z cross r = (-r1, r0, 0)
+        V[3 * j + 1, 3] = -r2; V[3 * j + 2, 3] = r1
+        V[3 * j, 4] = r2; V[3 * j + 2, 4] = -r0
+        V[3 * j, 5] = -r1; V[3 * j + 1, 5] = r0
+    m = 3 * n
+    for k in range(6):
+        for l in range(k):
+            s = 0.0
+            for i in range(m):
+                s += w[i // 3] * V[i, l] * V[i, k]
+            for i in range(m):
+                V[i, k] -= s * V[i, l]
+        s = 0.0
+        for i in range(m):
+            s += w[i // 3] * V[i, k] * V[i, k]
+        s = 1.0 / np.sqrt(s)
+        for i in range(m):
+            V[i, k] *= s
+
+
+@njit(cache=True)
+def deflated_operator(ku, u, a, nv, w, V, kappa, out):
+    """out = u - kappa (D u - N u + P u) with D u = ku / (4 pi) - u (ku = K[u]),
+    N u = nv (a . u) / (a . nv) (normal-mode deflation), P u = V V^T W u (rigid modes)."""
+    m = u.shape[0]
+    au = 0.0
+    an = 0.0
+    for i in range(m):
+        au += a[i] * u[i]
+        an += a[i] * nv[i]
+    coef = np.zeros(6)
+    for i in range(m):
+        wu = w[i // 3] * u[i]
+        for k in range(6):
+            coef[k] += V[i, k] * wu
+    r = au / an
+    for i in range(m):
+        p = 0.0
+        for k in range(6):
+            p += V[i, k] * coef[k]
+        du = ku[i] / FOUR_PI - u[i] - nv[i] * r + p
+        out[i] = u[i] - kappa * du

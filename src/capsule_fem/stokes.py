@@ -1,0 +1,323 @@
+"""Boundary-integral velocity of a closed membrane in an unbounded linear flow.
+
+Units: lengths a, velocities a*gammadot, force densities mu*gammadot with mu = 1 (the outer
+viscosity); the caller passes the membrane load f_m (force the membrane puts on the fluid per
+unit area, already divided by Ca) at the nodes.
+
+Equations (DESIGN.md section 1, Pozrikidis 1992), S[f] = Int G . f dS, D[q] = (1/4pi) PV Int q.T.n dS:
+
+* lambda = 1:   u = u_inf + S[f_m] / (8 pi)
+* lambda != 1:  u - kappa D[u] = 2/(1+lambda) u_inf + S[f_m] / (4 pi (1+lambda)),
+  kappa = (1 - lambda)/(1 + lambda).
+
+Wielandt deflation makes the second-kind operator uniformly well conditioned for
+lambda in [0.01, 100]:
+
+* normal mode (eigenvalue +1 of D, the lambda -> 0 trouble): D is replaced by
+  D - n_v (a . u) / (a . n_v), with a_j the nodal area vectors (a . u is the exact flux of
+  the P1 velocity through the polyhedron, zero for the true solution), n_v the vertex normals.
+  This changes the discrete solution only by its (spurious) volume flux.
+* rigid modes (eigenvalue -1, the lambda -> infinity trouble): D is replaced by D + P,
+  P the area-weighted orthogonal projector on the six rigid motions.  With singularity
+  subtraction the discrete D maps rigid motions to exactly minus themselves, so solving
+  (I - kappa (D - N + P)) w = rhs and setting u = w - kappa/(1+kappa) P w reproduces the
+  undeflated discrete solution exactly (see StokesSolver._solve_second_kind).
+
+The deflated system is solved by GMRES (restarted, relative residual ``tol``), warm-started
+from the previous call's solution; up to ``dense_max_nodes`` the double-layer matrix is
+assembled once per call (a dense LU of the same operator was over 20x slower at 162 nodes,
+benchmarks/stokes.py).  See _bim_kernels for the quadrature.
+
+Accuracy (icospheres, levels 2-4, tests/test_stokes.py): smooth single-layer identities and
+the uniform-traction / Taylor-rate solutions converge as O(h^2); the single layer of a
+varying density (e.g. Int G . n dS = 0) as O(h), the far-field vertex rule's error from
+triangles a few h away; the double-layer spectrum as O(h^2).  GMRES needs 5-8 iterations
+(tol 1e-8, cold start) for lambda from 0.01 to 100 on a sphere, up to ~17 on an AR = 5 spheroid.
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from . import _bim_kernels as bk
+from .flows import SimpleShear
+
+__all__ = ["StokesSolver", "gauss_legendre_01"]
+
+
+def gauss_legendre_01(n: int):
+    """Gauss-Legendre nodes and weights on [0, 1]."""
+    t, w = np.polynomial.legendre.leggauss(int(n))
+    return 0.5 * (t + 1.0), 0.5 * w
+
+
+def vertex_rings(triangles, n_points):
+    """CSR (ptr, tri, corner): the triangles around each node and the node's corner in each."""
+    tris = np.asarray(triangles, np.int64)
+    node = tris.reshape(-1)
+    tri = np.repeat(np.arange(tris.shape[0]), 3)
+    corner = np.tile(np.arange(3), tris.shape[0])
+    order = np.argsort(node, kind="stable")
+    ptr = np.zeros(n_points + 1, np.int64)
+    np.add.at(ptr, node + 1, 1)
+    return np.cumsum(ptr), tri[order].copy(), corner[order].copy()
+
+
+def near_triangles(triangles, points, rings=1):
+    """CSR (ptr, vtx): for each node, the triangles within ``rings`` vertex rings beyond the
+    triangles that contain it (rings = 1: the triangles touching a neighbour but not the node),
+    each as its three vertices in CCW order starting from the vertex nearest the node in
+    ``points`` (the reference configuration)."""
+    tris = np.asarray(triangles, np.int64)
+    points = np.asarray(points, float)
+    n_points = points.shape[0]
+    ptr, tri, _ = vertex_rings(tris, n_points)
+    lists = []
+    for i in range(n_points):
+        own = set(tri[ptr[i]:ptr[i + 1]].tolist())
+        nodes = {i}
+        for _ in range(rings):
+            ts = set()
+            for v in nodes:
+                ts.update(tri[ptr[v]:ptr[v + 1]].tolist())
+            nodes = set(tris[list(ts)].reshape(-1).tolist())
+        ts = set()
+        for v in nodes:
+            ts.update(tri[ptr[v]:ptr[v + 1]].tolist())
+        rows = []
+        for t in sorted(ts - own):
+            c = int(np.argmin(np.linalg.norm(points[tris[t]] - points[i], axis=1)))
+            rows.append([tris[t, c], tris[t, (c + 1) % 3], tris[t, (c + 2) % 3]])
+        lists.append(rows)
+    nptr = np.zeros(n_points + 1, np.int64)
+    nptr[1:] = np.cumsum([len(l) for l in lists])
+    vtx = np.array([r for l in lists for r in l], np.int64).reshape(-1, 3)
+    return nptr, vtx
+
+
+def _dot(a, b):
+    # einsum rather than BLAS: on 2 cores, OpenBLAS worker threads spinning beside Numba's
+    # OpenMP threads made a 0.6 ms solve take 50-100 ms (measured); einsum stays in-thread.
+    return np.einsum("i,i->", a, b)
+
+
+def rigid_modes(points, weights):
+    """The six rigid motions at the nodes, orthonormal in the weighted inner product
+    <u, v> = sum_j w_j u_j . v_j, as a (3N, 6) array (translations, then rotations about the
+    weighted centroid; modified Gram-Schmidt)."""
+    x = np.ascontiguousarray(points, dtype=np.float64)
+    V = np.empty((3 * x.shape[0], 6))
+    bk.rigid_modes(x, np.ascontiguousarray(weights, dtype=np.float64), V)
+    return V
+
+
+def gmres(matvec, b, x0, tol=1e-8, restart=40, max_iterations=200):
+    """Restarted GMRES (modified Gram-Schmidt Arnoldi, Givens rotations).
+
+    Stops when ||b - A x|| <= tol ||b||.  Returns (x, matvecs used in Arnoldi steps)."""
+    bnorm = np.sqrt(_dot(b, b))
+    if bnorm == 0.0:
+        return np.zeros_like(b), 0
+    x = x0.copy()
+    total = 0
+    n = b.shape[0]
+    while True:
+        r = b - matvec(x)
+        beta = np.sqrt(_dot(r, r))
+        if beta <= tol * bnorm or total >= max_iterations:
+            return x, total
+        m = min(restart, max_iterations - total)
+        V = np.empty((m + 1, n))
+        H = np.zeros((m + 1, m))
+        cs = np.zeros(m)
+        sn = np.zeros(m)
+        g = np.zeros(m + 1)
+        g[0] = beta
+        V[0] = r / beta
+        k_done = 0
+        for k in range(m):
+            w = matvec(V[k])
+            total += 1
+            for j in range(k + 1):  # modified Gram-Schmidt
+                H[j, k] = _dot(V[j], w)
+                w -= H[j, k] * V[j]
+            h_sub = np.sqrt(_dot(w, w))
+            H[k + 1, k] = h_sub
+            if h_sub > 0.0:
+                V[k + 1] = w / h_sub
+            for j in range(k):  # apply the previous rotations to the new column
+                t = cs[j] * H[j, k] + sn[j] * H[j + 1, k]
+                H[j + 1, k] = -sn[j] * H[j, k] + cs[j] * H[j + 1, k]
+                H[j, k] = t
+            d = np.hypot(H[k, k], H[k + 1, k])
+            cs[k] = H[k, k] / d
+            sn[k] = H[k + 1, k] / d
+            H[k, k] = d
+            H[k + 1, k] = 0.0
+            g[k + 1] = -sn[k] * g[k]
+            g[k] = cs[k] * g[k]
+            k_done = k + 1
+            if abs(g[k + 1]) <= tol * bnorm or h_sub == 0.0:  # converged or happy breakdown
+                break
+        y = np.linalg.solve(np.triu(H[:k_done, :k_done]), g[:k_done])
+        x += np.einsum("ki,k->i", V[:k_done], y)
+
+
+class StokesSolver:
+    """Membrane velocity at the nodes for a closed P1 surface (see module docstring).
+
+    Parameters
+    ----------
+    mesh : geometry.SurfaceMesh
+        Its triangles (connectivity) are fixed for the solver's life; the points are passed
+        to every call.
+    viscosity_ratio : float
+        lambda = inner / outer viscosity (> 0).
+    flow : flows.LinearFlow
+        Undisturbed flow (default simple shear (y, 0, 0)).
+    near_rings : int
+        Single layer: triangles within this many vertex rings beyond the node's own triangles
+        are re-integrated by a conical Gauss rule (0 disables).  Default 1, chosen by measured
+        accuracy and cost.  Max error of S[f] for a generic smooth f against an all-triangle
+        high-order quadrature on the same polyhedron (icosphere level 2 / 3): self only
+        3.5 % / 1.7 %, 1 ring 2.0 % / 1.0 %, 2 rings 1.3 % / 0.7 % (2.6x the near work).
+        The remainder is the O(h) error of the far vertex rule (see tests/test_stokes.py).
+    near_order, self_order : int
+        Gauss-Legendre points per direction of the near rule (2: within 6e-4 / 3e-4 of the
+        converged near rule at levels 2 / 3, 1.2x cheaper than 3) and of the 1-D Duffy
+        integral over the node's own triangles (8: ~1e-6 relative on a right isosceles
+        triangle, spectral).
+    tol, restart, max_iterations : GMRES controls (relative residual).
+    dense_max_nodes : int
+        Up to this many nodes the double-layer operator is assembled as a dense matrix once per
+        call (cheaper than on-the-fly sums over several GMRES iterations); above, matrix-free.
+    """
+
+    def __init__(self, mesh, viscosity_ratio: float = 1.0, flow=SimpleShear(), *, near_rings: int = 1,
+                 near_order: int = 2, self_order: int = 8, tol: float = 1e-8, restart: int = 40,
+                 max_iterations: int = 200, dense_max_nodes: int = 400):
+        lam = float(viscosity_ratio)
+        if not np.isfinite(lam) or lam <= 0.0:
+            raise ValueError(f"viscosity_ratio must be a finite positive number, got {viscosity_ratio!r}")
+        self.viscosity_ratio = lam
+        self.flow = SimpleShear() if flow is None else flow  # flows are immutable: sharing is safe
+        self.triangles = np.ascontiguousarray(mesh.triangles, dtype=np.int64)
+        self.n_points = int(mesh.points.shape[0])
+        n = self.n_points
+        self._ring = vertex_rings(self.triangles, n)
+        if near_rings > 0:
+            self._near = near_triangles(self.triangles, mesh.points, near_rings)
+        else:
+            self._near = (np.zeros(n + 1, np.int64), np.zeros((0, 3), np.int64))
+        self._gs = gauss_legendre_01(self_order)
+        self._gn = gauss_legendre_01(near_order)
+        self.tol, self.restart, self.max_iterations = float(tol), int(restart), int(max_iterations)
+        self.dense = n <= dense_max_nodes
+        self.kappa = (1.0 - lam) / (1.0 + lam)
+        # workspace
+        self._w = np.zeros(n)
+        self._a = np.zeros((n, 3))
+        self._out = np.zeros((n, 3))
+        self._mat = np.zeros((3 * n, 3 * n)) if (self.dense and lam != 1.0) else None
+        self._V = np.zeros((3 * n, 6))
+        self._w_prev = None
+        self.last_iterations = 0      # GMRES iterations of the last velocity() call (0 for lambda = 1)
+        self.last_residual = None     # set only when GMRES hit max_iterations
+
+    # ------------------------------------------------------------------ geometry
+    def _geometry(self, points):
+        x = np.ascontiguousarray(points, dtype=np.float64)
+        if x.shape != (self.n_points, 3):
+            raise ValueError(f"points must have shape ({self.n_points}, 3), got {x.shape}")
+        bk.nodal_geometry(x, self.triangles, self._w, self._a)
+        return x
+
+    # ------------------------------------------------------------------ operators
+    def _single_layer_raw(self, x, f):
+        """Int G . f dS at the nodes (no prefactor); geometry must be current."""
+        f = np.ascontiguousarray(f, dtype=np.float64)
+        out = np.empty((self.n_points, 3))
+        ptr, rt, rc = self._ring
+        g, gw = self._gn
+        bk.single_layer(x, self._w, f, self.triangles, ptr, rt, rc, self._gs[0], self._gs[1],
+                        self._near[0], self._near[1], g, gw, out)
+        return out
+
+    def single_layer(self, points, f):
+        """(1/(8 pi)) Int G . f dS at the nodes: the velocity a P1 force density f (mu = 1)
+        induces in an unbounded fluid, (N, 3)."""
+        x = self._geometry(points)
+        return self._single_layer_raw(x, f) / (8.0 * np.pi)
+
+    def double_layer(self, points, q):
+        """D[q] = (1/(4 pi)) PV Int q . T . n dS at the nodes, (N, 3) (rigid motions -> -q)."""
+        x = self._geometry(points)
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        out = np.empty((self.n_points, 3))
+        bk.stresslet_sum(x, self._a, q, out)
+        return out / (4.0 * np.pi) - q
+
+    # ------------------------------------------------------------------ solve
+    def velocity(self, points, force_density, t: float = 0.0):
+        """Velocity (N, 3) of the nodes for the membrane load ``force_density`` (N, 3) on the
+        fluid (viscous units) and the undisturbed flow at time t."""
+        x = self._geometry(points)
+        f = np.asarray(force_density, dtype=np.float64)
+        if f.shape != (self.n_points, 3):
+            raise ValueError(f"force_density must have shape ({self.n_points}, 3), got {f.shape}")
+        uinf = self.flow.velocity(x, t)
+        lam = self.viscosity_ratio
+        s = self._single_layer_raw(x, f)
+        if lam == 1.0:
+            self.last_iterations = 0
+            return uinf + s / (8.0 * np.pi)
+        rhs = (2.0 / (1.0 + lam)) * uinf + s / (4.0 * np.pi * (1.0 + lam))
+        return self._solve_second_kind(x, rhs)
+
+    def _solve_second_kind(self, x, rhs):
+        """Solve u - kappa D[u] = rhs with normal-mode and rigid-mode Wielandt deflation."""
+        n = self.n_points
+        kap = self.kappa
+        a = self._a.reshape(-1)
+        nv = (self._a / np.sqrt(np.einsum("ij,ij->i", self._a, self._a))[:, None]).reshape(-1)
+        V = self._V
+        bk.rigid_modes(x, self._w, V)
+        wts = self._w
+        if self.dense:
+            mat = self._mat
+            bk.stresslet_matrix(x, self._a, mat)
+            ku = self._out.reshape(-1)
+
+            def kmul(u):
+                bk.dense_matvec(mat, u, ku)
+                return ku
+        else:
+            out = self._out
+
+            def kmul(u):
+                bk.stresslet_sum(x, self._a, u.reshape(n, 3), out)
+                return out.reshape(-1)
+
+        def matvec(u):
+            res = np.empty_like(u)
+            bk.deflated_operator(kmul(u), u, a, nv, wts, V, kap, res)
+            return res
+
+        def project(u):  # P u = V V^T W u
+            return np.einsum("ik,k->i", V, np.einsum("ik,i->k", V, np.repeat(wts, 3) * u))
+
+        b = rhs.reshape(-1)
+        w0 = self._w_prev if self._w_prev is not None else b
+        w, its = gmres(matvec, b, w0, self.tol, self.restart, self.max_iterations)
+        self.last_residual = None
+        if its >= self.max_iterations:
+            r = b - matvec(w)
+            self.last_residual = float(np.sqrt(_dot(r, r) / max(_dot(b, b), 1e-300)))
+        if self.last_residual is not None and self.last_residual > self.tol:
+            warnings.warn(f"StokesSolver: GMRES stopped after {its} iterations at relative residual "
+                          f"{self.last_residual:.2e} > tol {self.tol:.1e}", RuntimeWarning, stacklevel=3)
+        self._w_prev = w
+        self.last_iterations = its
+        u = w - (kap / (1.0 + kap)) * project(w)
+        return u.reshape(n, 3)

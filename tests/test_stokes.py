@@ -1,0 +1,302 @@
+"""Boundary-integral Stokes solver: identities with observed convergence orders on icospheres
+of levels 2, 3, 4 (fit of log(err) against log(h), h = mean edge length), physics checks for
+lambda in {0.01, 0.2, 1, 5, 100}, exactness properties, invariances, flows.
+
+Expected orders (quadrature of capsule_fem._bim_kernels): flat triangles and P1 densities
+make smooth single-layer integrands O(h^2); the far-field vertex rule leaves an O(h) error
+from triangles at distance d ~ h (error A h^2 / d^3 per triangle, summed over the surface,
+~ h) wherever it is not cancelled by symmetry (a constant density on the sphere is).
+Order thresholds are the measured orders less a margin of ~0.3 (recorded in each test).
+"""
+import numpy as np
+import pytest
+
+from capsule_fem import _bim_kernels as bk
+from capsule_fem.flows import LinearFlow, PlanarExtension, SimpleShear
+from capsule_fem.geometry import edge_lengths, icosphere, spheroid
+from capsule_fem.stokes import StokesSolver, rigid_modes
+
+LEVELS = (2, 3, 4)
+ZERO_FLOW = LinearFlow(np.zeros((3, 3)))
+
+
+@pytest.fixture(scope="module")
+def spheres():
+    out = {}
+    for lev in LEVELS:
+        m = icosphere(lev)
+        out[lev] = (m, StokesSolver(m), np.mean(edge_lengths(m.points, m.triangles)))
+    return out
+
+
+def observed_order(hs, errs):
+    """Least-squares slope of log(err) against log(h)."""
+    return float(np.polyfit(np.log(hs), np.log(errs), 1)[0])
+
+
+def eoc(spheres, err_fn):
+    hs, errs = [], []
+    for lev in LEVELS:
+        m, s, h = spheres[lev]
+        hs.append(h)
+        errs.append(err_fn(m, s))
+    return observed_order(hs, errs), errs
+
+
+def weights(m):
+    w = np.zeros(m.n_points)
+    a = np.zeros((m.n_points, 3))
+    bk.nodal_geometry(m.points, m.triangles, w, a)
+    return w, a
+
+
+# ----------------------------------------------------------------------------- identities
+def test_single_layer_of_constant_is_16pi_over_3(spheres):
+    # DESIGN.md section 5: Int G dS = (16 pi a / 3) I at a point of the sphere.
+    def err(m, s):
+        n = m.n_points
+        cols = [s.single_layer(m.points, np.tile(np.eye(3)[k], (n, 1))) * 8 * np.pi for k in range(3)]
+        return np.abs(np.stack(cols, 2) - 16 * np.pi / 3 * np.eye(3)).max() / (16 * np.pi / 3)
+    order, errs = eoc(spheres, err)
+    # measured: errs 1.4e-2, 2.6e-3, 4.5e-4, order 2.5 (flat-triangle geometry, O(h^2))
+    assert order > 2.0, (order, errs)
+    assert errs[-1] < 1e-3
+
+
+def test_single_layer_of_normal_vanishes(spheres):
+    # DESIGN.md section 5: Int G . n dS = 0.  The far-field vertex rule converges at O(h)
+    # for this varying density (module docstring); measured 4.1e-3, 2.1e-3, 1.1e-3 (order 0.97).
+    def err(m, s):
+        n = m.points / np.linalg.norm(m.points, axis=1)[:, None]
+        return np.abs(s.single_layer(m.points, n) * 8 * np.pi).max() / (16 * np.pi / 3)
+    order, errs = eoc(spheres, err)
+    assert order > 0.8, (order, errs)
+    assert errs[-1] < 2e-3
+
+
+def test_stresslet_flux_is_minus_4pi(spheres):
+    # DESIGN.md section 5: PV Int T_ijk n_k dS = -4 pi delta_ij.  The bare (unsubtracted) vertex
+    # rule of this principal value converges at O(h) (measured 0.18, 0.089, 0.042: order 1.0),
+    # which is why the solver subtracts the singularity.
+    def err(m, s):
+        _, a = weights(m)
+        out = np.zeros((m.n_points, 3, 3))
+        bk.stresslet_flux(m.points, a, out)
+        return np.abs(out + 4 * np.pi * np.eye(3)).max() / (4 * np.pi)
+    order, errs = eoc(spheres, err)
+    assert order > 0.8, (order, errs)
+
+
+def test_double_layer_of_constant_and_rigid_motions_is_exact(spheres):
+    # With singularity subtraction, q(x) - q(x_i) of a rigid motion is Omega x r, orthogonal to
+    # r, so every stresslet term vanishes and D[q] = -q exactly (DESIGN.md section 5: rigid
+    # motions have eigenvalue -1).  Tolerance: float64 round-off.
+    rng = np.random.default_rng(3)
+    for lev in LEVELS:
+        m, s, _ = spheres[lev]
+        x = m.points
+        q = np.cross(rng.normal(size=3), x) + rng.normal(size=3)
+        assert np.abs(s.double_layer(x, q) + q).max() < 1e-12 * np.abs(q).max()
+
+
+def test_double_layer_spectrum_on_sphere(spheres):
+    """DESIGN.md section 5 eigenvalues of D[q] = (1/4pi) PV Int q.T.n dS on the unit sphere.
+
+    Fields (n = x on the unit sphere; Y = x y, a degree-2 solid harmonic):
+      normal mode          q = n                                   -> +1
+      toroidal, degree 2   q = x cross grad(x z) = (x y, z^2 - x^2, -y z)  -> -3/5
+      spheroidal, degree 2 q = grad Y = (y, x, 0)  (a pure strain)  -> -1/5
+                           q = 5 Y x - grad Y                      -> +3/35
+    The two spheroidal fields are the eigenvectors of D restricted to span{Y n, grad_s Y}
+    (found by a least-squares 2x2 projection: Y n + grad_s Y / 2 and Y n - grad_s Y / 3).
+    Each is tested pointwise, D[q] = mu q.  Measured max errors (relative to max |q|):
+      normal 6.8e-2, 1.7e-2, 4.3e-3; toroidal 1.4e-2, 3.6e-3, 9.1e-4;
+      -1/5: 2.9e-2, 7.3e-3, 1.8e-3; +3/35: 3.8e-2, 9.7e-3, 2.6e-3 -- all order 2.0
+    (the subtracted integrand is bounded and the vertex rule is second order for it).
+    """
+    def make(field, mu):
+        def err(m, s):
+            x = m.points
+            q = field(x)
+            return np.abs(s.double_layer(x, q) - mu * q).max() / np.abs(q).max()
+        err.__name__ = f"eigenvalue {mu:.4f}"
+        return err
+
+    def normal(x):
+        return x / np.linalg.norm(x, axis=1)[:, None]
+
+    def toroidal(x):
+        return np.stack([x[:, 0] * x[:, 1], x[:, 2] ** 2 - x[:, 0] ** 2, -x[:, 1] * x[:, 2]], 1)
+
+    def strain(x):
+        return np.stack([x[:, 1], x[:, 0], 0 * x[:, 0]], 1)
+
+    def spheroidal(x):
+        return 5 * (x[:, 0] * x[:, 1])[:, None] * x - strain(x)
+
+    for field, mu in ((normal, 1.0), (toroidal, -3 / 5), (strain, -1 / 5), (spheroidal, 3 / 35)):
+        fn = make(field, mu)
+        order, errs = eoc(spheres, fn)
+        assert order > 1.7, (fn.__name__, order, errs)
+        assert errs[-1] < 5e-3, (fn.__name__, errs)
+
+
+# ----------------------------------------------------------------------------- physics
+@pytest.mark.parametrize("lam", [0.01, 0.2, 1.0, 5.0, 100.0])
+def test_uniform_traction_translates_sphere_at_stokes_velocity(spheres, lam):
+    # DESIGN.md section 5: uniform traction F/(4 pi a^2) on a sphere moves it rigidly at
+    # U = F / (6 pi mu a) for every lambda.  Measured errors (lambda = 0.01 .. 100) 1.2-1.5e-2,
+    # 2.0-3.0e-3, 0.07-0.9e-3: orders 2.0-3.8 (O(h^2) geometry).  GMRES iterations (tol 1e-10)
+    # 5-8 at every lambda thanks to the deflation (bounded: asserted <= 10).
+    F = np.array([1.0, 0.3, -0.2])
+    U = F / (6 * np.pi)
+
+    def err(m, s):
+        solver = StokesSolver(m, lam, flow=ZERO_FLOW, tol=1e-10)
+        u = solver.velocity(m.points, np.tile(F / (4 * np.pi), (m.n_points, 1)))
+        assert solver.last_iterations <= 10
+        return np.abs(u - U).max() / np.linalg.norm(U)
+    order, errs = eoc(spheres, err)
+    assert order > 1.6, (order, errs)
+    assert errs[-1] < 2e-3
+
+
+@pytest.mark.parametrize("lam", [0.01, 0.2, 5.0, 100.0])
+def test_unloaded_sphere_in_shear_deforms_at_taylor_rate(spheres, lam):
+    # DESIGN.md section 5: an unloaded spherical capsule (or a clean drop at t = 0) in simple shear
+    # starts deforming at dD/dt = 5 / (2 (2 lambda + 3)).  A normal velocity u.n = k n.E.n
+    # (E_xy = 1/2, so n.E.n = n_x n_y in [-1/2, 1/2]) gives dD/dt = k / 2, hence
+    # u.n = 5/(2 lambda + 3) n_x n_y.  This exercises the second-kind equation with a flow but no
+    # load.  Measured errors (relative to k/2): 1.5-3.3e-2, 0.40-0.84e-2, 1.0-2.1e-3, order 2.0.
+    k = 5.0 / (2 * lam + 3)
+
+    def err(m, s):
+        x = m.points
+        n = x / np.linalg.norm(x, axis=1)[:, None]
+        u = StokesSolver(m, lam).velocity(x, np.zeros_like(x))
+        return np.abs((u * n).sum(1) - k * n[:, 0] * n[:, 1]).max() / (k / 2)
+    order, errs = eoc(spheres, err)
+    assert order > 1.7, (order, errs)
+    assert errs[-1] < 5e-3
+
+
+@pytest.mark.parametrize("lam", [0.01, 0.2, 5.0, 100.0])
+def test_rigid_body_flow_is_reproduced(lam):
+    # With zero load the drop must move with a rigid-body undisturbed flow.  Rigid motions are
+    # exact discrete eigenvectors (test above) and the deflation keeps them exact, so the
+    # result is the flow to GMRES tolerance x cond (~1e-12 here).
+    m = spheroid(2.0, 2)
+    W = np.array([[0.0, -0.5, 0.2], [0.5, 0.0, -0.1], [-0.2, 0.1, 0.0]])
+    solver = StokesSolver(m, lam, flow=LinearFlow(W), tol=1e-12)
+    u = solver.velocity(m.points, np.zeros((m.n_points, 3)))
+    assert np.abs(u - m.points @ W.T).max() < 1e-10
+
+
+def test_single_layer_symmetry(spheres):
+    # Continuum: <g, S f> = <f, S g> (G(x, y) = G(y, x)^T).  The point-sum (far) part is
+    # symmetric in the weighted inner product to round-off; the local corrections are not
+    # symmetric pointwise, so the full operator's asymmetry is a discretisation error that
+    # must shrink with h (measured 2.8e-4, 3.5e-5, 4.3e-6: order 3.0).
+    def parts(m, s):
+        x = m.points
+        w, _ = weights(m)
+        f = np.sin(2 * x) + 1.0
+        g = np.cos(3 * x[:, [2, 0, 1]]) + 1.0
+        return x, w, f, g
+
+    m, s, _ = spheres[2]
+    x, w, f, g = parts(m, s)
+    pf = np.zeros_like(f)
+    pg = np.zeros_like(g)
+    bk.stokeslet_sum(x, w[:, None] * f, pf)
+    bk.stokeslet_sum(x, w[:, None] * g, pg)
+    lhs, rhs = (w[:, None] * g * pf).sum(), (w[:, None] * f * pg).sum()
+    assert abs(lhs - rhs) < 1e-12 * abs(lhs)
+
+    def asym(m, s):
+        x, w, f, g = parts(m, s)
+        a1 = (w[:, None] * g * s.single_layer(x, f)).sum()
+        a2 = (w[:, None] * f * s.single_layer(x, g)).sum()
+        return abs(a1 - a2) / abs(a1)
+    order, errs = eoc(spheres, asym)
+    assert order > 2.5, (order, errs)
+
+
+@pytest.mark.parametrize("lam", [1.0, 5.0])
+def test_translation_and_rotation_invariance(lam):
+    # The quadrature uses only differences of positions and is vector-covariant, so
+    # u(R x + c, R f; R L R^T) = R u(x, f; L) to round-off x GMRES tolerance (1e-12 -> 1e-10).
+    m = spheroid(2.0, 2)
+    rng = np.random.default_rng(11)
+    x = m.points + 0.03 * rng.normal(size=m.points.shape)
+    f = rng.normal(size=x.shape)
+    L = SimpleShear().gradient()
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    R = q * np.sign(np.linalg.det(q))
+    c = np.array([0.4, -1.2, 2.0])
+    base = StokesSolver(m, lam, flow=ZERO_FLOW, tol=1e-13).velocity(x, f)
+    moved = StokesSolver(m, lam, flow=ZERO_FLOW, tol=1e-13).velocity(x @ R.T + c, f @ R.T)
+    assert np.abs(moved - base @ R.T).max() < 1e-10 * np.abs(base).max()
+    # with a flow: the flow seen from the rotated frame is R L R^T about the same origin
+    u1 = StokesSolver(m, lam, flow=LinearFlow(L), tol=1e-13).velocity(x, f)
+    u2 = StokesSolver(m, lam, flow=LinearFlow(R @ L @ R.T), tol=1e-13).velocity(x @ R.T, f @ R.T)
+    assert np.abs(u2 - u1 @ R.T).max() < 1e-10 * np.abs(u1).max()
+
+
+def test_lambda_one_limit_of_second_kind_equation():
+    # The lambda != 1 equation is continuous in lambda: at lambda = 1 +- 1e-6 it must give the
+    # lambda = 1 single-layer result to O(1e-6) (kappa D[u] term of size 5e-7 |u|).
+    m = spheroid(2.0, 2)
+    f = np.random.default_rng(5).normal(size=m.points.shape)
+    u1 = StokesSolver(m, 1.0).velocity(m.points, f)
+    for lam in (1 - 1e-6, 1 + 1e-6):
+        u = StokesSolver(m, lam, tol=1e-12).velocity(m.points, f)
+        assert np.abs(u - u1).max() < 1e-5 * np.abs(u1).max()
+
+
+def test_warm_start_reduces_iterations_and_keeps_answer():
+    # Same configuration twice: the second solve starts from the first solution and needs no
+    # Arnoldi step; a slightly moved configuration needs fewer than a cold start.
+    m = spheroid(2.0, 2)
+    f = np.random.default_rng(6).normal(size=m.points.shape)
+    s = StokesSolver(m, 5.0, tol=1e-10)
+    u_cold = s.velocity(m.points, f)
+    cold = s.last_iterations
+    u_again = s.velocity(m.points, f)
+    assert s.last_iterations == 0
+    assert np.abs(u_again - u_cold).max() < 1e-8 * np.abs(u_cold).max()
+    s.velocity(m.points * 1.001, f)
+    assert s.last_iterations < cold
+
+
+def test_dense_and_matrix_free_double_layer_agree():
+    # Two code paths of the same operator: round-off (GMRES tol 1e-12).
+    m = spheroid(2.0, 2)
+    f = np.random.default_rng(8).normal(size=m.points.shape)
+    u_dense = StokesSolver(m, 0.2, tol=1e-12).velocity(m.points, f)
+    u_free = StokesSolver(m, 0.2, tol=1e-12, dense_max_nodes=0).velocity(m.points, f)
+    assert np.abs(u_dense - u_free).max() < 1e-10 * np.abs(u_dense).max()
+
+
+def test_rigid_modes_are_orthonormal():
+    m = spheroid(3.0, 2)
+    w, _ = weights(m)
+    V = rigid_modes(m.points, w)
+    assert np.allclose(V.T @ (np.repeat(w, 3)[:, None] * V), np.eye(6), atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- flows
+def test_flows():
+    x = np.array([[1.0, 2.0, 3.0], [-1.0, 0.5, 0.0]])
+    n = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    sh = SimpleShear(2.0)
+    assert np.allclose(sh.velocity(x), [[4.0, 0, 0], [1.0, 0, 0]])
+    # (L + L^T) n for L = 2 e_x e_y: traction on a y-normal is (2, 0, 0)
+    assert np.allclose(sh.traction(x, n), [[2.0, 0, 0], [0, 2.0, 0]])
+    pe = PlanarExtension(0.5)
+    assert np.allclose(pe.velocity(x), [[0.5, -1.0, 0], [-0.5, -0.25, 0]])
+    assert np.allclose(pe.gradient(), np.diag([0.5, -0.5, 0]))
+    with pytest.raises(ValueError):
+        LinearFlow(np.eye(3))  # not traceless
+    with pytest.raises(ValueError):
+        StokesSolver(icosphere(1), viscosity_ratio=0.0)
