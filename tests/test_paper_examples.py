@@ -1,0 +1,67 @@
+"""examples/paper/: one valid scene per case of issue 5 item 4, and run_set.py's selection.
+No simulation runs here (the cases take hours); the scenes are validated by the scene
+loader and checked against the case list of the issue."""
+import importlib.util
+import itertools
+from pathlib import Path
+
+import pytest
+
+from capsule_fem.scene import load_scene
+
+PAPER = Path(__file__).resolve().parents[1] / "examples" / "paper"
+
+
+def _run_set():
+    spec = importlib.util.spec_from_file_location("run_set", PAPER / "run_set.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+# issue 5 item 4: (kB, lambda, Ca values, alpha values); starred cases at level 3 too
+CASES = [(0.02, 1.0, (0.08, 0.2, 0.7, 1.5), (5, 85)),
+         (0.2, 1.0, (0.2, 1.5), (5, 85)),
+         (0.2, 5.0, (0.2, 0.65, 0.8, 1.0, 2.0), (5, 30, 60, 85))]
+STARRED = {(0.02, 1.0, 0.08), (0.2, 5.0, 0.65)}
+
+
+def _key(sc):
+    return (sc.membrane.bending_modulus, sc.flow.viscosity_ratio, sc.flow.capillary_number,
+            sc.capsule.orientation_deg[1])
+
+
+def test_every_case_has_a_valid_scene_at_the_paper_resolution():
+    scenes = {p.stem: load_scene(p) for p in sorted(PAPER.glob("*.toml"))}
+    level2 = {_key(s) for n, s in scenes.items() if s.capsule.mesh_level == 2 and not n.startswith("U_")}
+    level3 = {_key(s) for s in scenes.values() if s.capsule.mesh_level == 3}
+    want = {(kb, lam, ca, float(al)) for kb, lam, cas, als in CASES for ca, al in itertools.product(cas, als)}
+    assert level2 == want
+    assert level3 == {k for k in want if k[:3] in STARRED}
+    for n, s in scenes.items():
+        # the paper's numerics (Section II): AR 2 prolate, Skalak C = 10, dt = 0.02 Ca l_min,
+        # [phi0, theta0] = [90, alpha]; c0 from the rest shape
+        assert (s.capsule.shape, s.capsule.aspect_ratio, s.membrane.law, s.membrane.skalak_C) == \
+            ("prolate", 2.0, "skalak", 10.0), n
+        assert s.time.dt_factor == 0.02 and s.capsule.orientation_deg[0] == 90.0, n
+        assert s.membrane.spontaneous_curvature == "rest", n
+        assert (s.capsule.mesh_level == 3) == n.endswith("_L3"), n
+        assert s.output.dir == f"runs/paper/{n}", n
+    u = [s for n, s in scenes.items() if n.startswith("U_")]
+    assert len(u) == 1 and _key(u[0]) == (0.2, 5.0, 0.9, 60.0)
+
+
+def test_run_set_selection_and_dry_run(tmp_path, capsys):
+    rs = _run_set()
+    cases = rs.discover(PAPER)
+    assert len(rs.select(["A"], cases)) == 8 and len(rs.select(["B"], cases)) == 4
+    assert len(rs.select(["C"], cases)) == 20 and len(rs.select(["L3"], cases)) == 6
+    assert len(rs.select(["all"], cases)) == len(cases) == 39
+    assert rs.select(["C_*Ca0.65_alpha30*"], cases) == ["C_kb0.2_lam5_Ca0.65_alpha30",
+                                                         "C_kb0.2_lam5_Ca0.65_alpha30_L3"]
+    with pytest.raises(SystemExit):
+        rs.select(["nothing-like-this"], cases)
+    assert rs.main(["U", "--dry-run", "--runs-root", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert " run " in out and "--set time.t_end=200" in out and "U_kb0.2_lam5_Ca0.9_alpha60" in out
+    assert not any(tmp_path.iterdir())           # a dry run writes nothing
