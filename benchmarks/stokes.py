@@ -101,15 +101,20 @@ def timing_tables():
         t_floor = per_call(lambda: bk.stokeslet_sum(x, g, out))
         s1 = StokesSolver(m, 1.0)
         t1 = per_call(lambda: s1.velocity(x, f))
+        s0 = StokesSolver(m, 1.0, normal_subtraction=None)
+        t0 = per_call(lambda: s0.velocity(x, f))
         s5 = StokesSolver(m, 5.0)
         t5, it5 = stepping_sequence(s5, x, load, repeats=7 if level < 4 else 3)
-        rows.append((m.n_points, t_floor, t1, t5, it5))
+        rows.append((m.n_points, t_floor, t1, t0, t5, it5))
     print(f"load average at start: {os.getloadavg()[0]:.2f}; times in ms, min / median over batches")
-    print(f"{'nodes':>6} {'floor':>15} {'lambda=1':>15} {'x floor':>6} {'lambda=5':>15} {'x floor':>6} {'its':>5}")
-    for n, tf, t1, t5, it5 in rows:
+    print(f"{'nodes':>6} {'floor':>15} {'lambda=1':>15} {'x floor':>6} {'lam=1 no subtr.':>15} "
+          f"{'x floor':>6} {'lambda=5':>15} {'x floor':>6} {'its':>5}")
+    for n, tf, t1, t0, t5, it5 in rows:
         print(f"{n:6d} {tf[0] * 1e3:7.4f}/{tf[1] * 1e3:7.4f} {t1[0] * 1e3:7.4f}/{t1[1] * 1e3:7.4f} "
-              f"{t1[0] / tf[0]:6.2f} {t5[0] * 1e3:7.4f}/{t5[1] * 1e3:7.4f} {t5[0] / tf[0]:6.2f} {it5:5.1f}")
-    print("(x floor: ratio of the minima; lambda=5 is the mean per call of a warm-started "
+              f"{t1[0] / tf[0]:6.2f} {t0[0] * 1e3:7.4f}/{t0[1] * 1e3:7.4f} {t0[0] / tf[0]:6.2f} "
+              f"{t5[0] * 1e3:7.4f}/{t5[1] * 1e3:7.4f} {t5[0] / tf[0]:6.2f} {it5:5.1f}")
+    print("(x floor: ratio of the minima; 'no subtr.': normal_subtraction=None, the solver before "
+          "the normal-load subtraction; lambda=5 is the mean per call of a warm-started "
           "8-call stepping sequence, its = mean GMRES iterations per call)")
 
     dense_vs_free()

@@ -2,8 +2,9 @@
 
 The numpy reference below is written triangle by triangle, straight from the rule stated in
 capsule_fem._bim_kernels (vertex rule far, Duffy from the target vertex on its own triangles,
-conical Gauss rule from the nearest vertex on the near triangles), without the point-sum /
-correction split the Numba code uses.  Same rule, independent arithmetic: agreement to 1e-10
+conical Gauss rule from the nearest vertex on the near triangles; each target integrates its
+own density f - c_i nu, c_i = f_i . nu_i / |nu_i|^2 with the unit vertex normals nu, the
+normal-load subtraction), without the point-sum / correction split the Numba code uses.  Same rule, independent arithmetic: agreement to 1e-10
 relative is float64 round-off accumulated over a few thousand terms.
 """
 import numpy as np
@@ -69,15 +70,28 @@ def _tri_geometry(p0, p1, p2):
     return 0.5 * jac, c / jac
 
 
-def reference_single_layer(x, tris, f, x_ref, self_order=8, near_order=2):
-    """Int G . f dS at every node, triangle by triangle (near rule from the triangle vertex
-    nearest the target in the reference positions x_ref, as the solver chooses it)."""
+def unit_vertex_normals(x, tris):
+    """Area-weighted vertex normals, normalised (sum of the triangles' cross products)."""
+    c = np.cross(x[tris[:, 1]] - x[tris[:, 0]], x[tris[:, 2]] - x[tris[:, 0]])
+    nv = np.zeros_like(x)
+    for k in range(3):
+        np.add.at(nv, tris[:, k], c)
+    return nv / np.linalg.norm(nv, axis=1)[:, None]
+
+
+def reference_single_layer(x, tris, f_in, x_ref, self_order=8, near_order=2, subtract=True):
+    """Int G . (f - c_i nu) dS at every node i, triangle by triangle (near rule from the
+    triangle vertex nearest the target in the reference positions x_ref, as the solver
+    chooses it); subtract=False: c = 0."""
     n = x.shape[0]
     gv, gw = gauss_legendre_01(self_order)
     gq, gqw = gauss_legendre_01(near_order)
     tri_sets = [set(t) for t in tris.tolist()]
+    nu = unit_vertex_normals(x, tris)
     out = np.zeros((n, 3))
     for i in range(n):
+        ci = (f_in[i] @ nu[i]) if subtract else 0.0
+        f = f_in - ci * nu
         own = [k for k, s in enumerate(tri_sets) if i in s]
         ring_nodes = set().union(*(tri_sets[k] for k in own))
         for k, tri in enumerate(tris):
@@ -156,7 +170,8 @@ def test_duffy_rule_integrates_inverse_distance_exactly():
             f = np.zeros((4, 3))
             f[:, k] = 1.0
             out = np.zeros((4, 3))
-            bk.stokeslet_self_correction(x, tris, ptr, np.array([0]), np.array([0]), f, gv, gw, out)
+            bk.stokeslet_self_correction(x, tris, ptr, np.array([0]), np.array([0]), f, f,
+                                         np.zeros(4), gv, gw, out)
             # add back the vertex-rule part that the correction subtracts
             area = 0.5
             for j in (1, 2):
@@ -169,19 +184,29 @@ def test_duffy_rule_integrates_inverse_distance_exactly():
     assert errs[1] < errs[0] / 1e4   # spectral convergence, not a lucky value
 
 
-def test_fused_single_layer_equals_its_parts():
-    # The solver's fused kernel = point sum + self correction + near correction (same
-    # arithmetic, different loop structure; fastmath reassociation -> 1e-12 relative).
+@pytest.mark.parametrize("field", ["unit", "lumped", None])
+def test_fused_single_layer_equals_its_parts(field):
+    # The solver's fused kernel = point sum + self correction + near correction, all of the
+    # target's density f - c_i nu; the point sum of that density is S_point[f] - c_i S_point[nu]
+    # (same arithmetic, different loop structure; fastmath reassociation -> 1e-12 relative).
     mesh = spheroid(1.5, 2)
     x = mesh.points + 0.01 * RNG.normal(size=mesh.points.shape)
     f = RNG.normal(size=x.shape)
-    s = StokesSolver(mesh)
+    s = StokesSolver(mesh, normal_subtraction=field)
     fused = s.single_layer(x, f) * 8 * np.pi
     w, a = np.zeros(len(x)), np.zeros((len(x), 3))
     bk.nodal_geometry(x, mesh.triangles, w, a)
+    if field is None:
+        nu, c = np.zeros_like(x), np.zeros(len(x))
+    else:
+        nu = a / np.linalg.norm(a, axis=1)[:, None] if field == "unit" else a / w[:, None]
+        c = np.einsum("ij,ij->i", f, nu) / np.einsum("ij,ij->i", nu, nu)
     out = np.zeros_like(x)
     bk.stokeslet_sum(x, w[:, None] * f, out)
+    sn = np.zeros_like(x)
+    bk.stokeslet_sum(x, w[:, None] * nu, sn)
+    out -= c[:, None] * sn
     ptr, rt, rc = s._ring
-    bk.stokeslet_self_correction(x, mesh.triangles, ptr, rt, rc, f, *s._gs, out)
-    bk.near_correction(x, s._near[0], s._near[1], f, *s._gn, out)
+    bk.stokeslet_self_correction(x, mesh.triangles, ptr, rt, rc, f, nu, c, *s._gs, out)
+    bk.near_correction(x, s._near[0], s._near[1], f, nu, c, *s._gn, out)
     assert np.abs(fused - out).max() < 1e-12 * np.abs(out).max()

@@ -5,7 +5,9 @@ lambda in {0.01, 0.2, 1, 5, 100}, exactness properties, invariances, flows.
 Expected orders (quadrature of capsule_fem._bim_kernels): flat triangles and P1 densities
 make smooth single-layer integrands O(h^2); the far-field vertex rule leaves an O(h) error
 from triangles at distance d ~ h (error A h^2 / d^3 per triangle, summed over the surface,
-~ h) wherever it is not cancelled by symmetry (a constant density on the sphere is).
+~ h).  The solver's normal-load subtraction (S[f](x_i) = S[f - (f_i . n_i) n](x_i), exact
+since S[n] = 0 on the surface) removes it for the normal part of the load, which then
+converges as O(h^2); the tangential part keeps it.
 Order thresholds are the measured orders less a margin of ~0.3 (recorded in each test).
 """
 import numpy as np
@@ -58,20 +60,98 @@ def test_single_layer_of_constant_is_16pi_over_3(spheres):
         cols = [s.single_layer(m.points, np.tile(np.eye(3)[k], (n, 1))) * 8 * np.pi for k in range(3)]
         return np.abs(np.stack(cols, 2) - 16 * np.pi / 3 * np.eye(3)).max() / (16 * np.pi / 3)
     order, errs = eoc(spheres, err)
-    # measured: errs 1.4e-2, 2.6e-3, 4.5e-4, order 2.5 (flat-triangle geometry, O(h^2))
-    assert order > 2.0, (order, errs)
-    assert errs[-1] < 1e-3
+    # measured: errs 1.6e-2, 4.3e-3, 1.1e-3, order 1.9 (O(h^2) at these levels; a constant has
+    # a tangential part, whose O(h) far-field error shows at level 5: 5.3e-4, with or without
+    # the normal-load subtraction -- without it levels 2-4 gave 1.4e-2, 2.6e-3, 4.6e-4)
+    assert order > 1.6, (order, errs)
+    assert errs[-1] < 2e-3
 
 
 def test_single_layer_of_normal_vanishes(spheres):
-    # DESIGN.md section 5: Int G . n dS = 0.  The far-field vertex rule converges at O(h)
-    # for this varying density (module docstring); measured 4.1e-3, 2.1e-3, 1.1e-3 (order 0.97).
+    # DESIGN.md section 5: Int G . n dS = 0 (exact normal of the sphere at the nodes).  With the
+    # normal-load subtraction the result is S_h[n - c_i nu], nu the discrete vertex normals, an
+    # O(h^2) difference; measured 6.8e-4, 3.0e-4, 1.1e-4 (order 1.3, local orders rising to 1.7
+    # at level 5: pre-asymptotic).  Without the subtraction: 4.1e-3, 2.1e-3, 1.1e-3 (order 0.97).
     def err(m, s):
         n = m.points / np.linalg.norm(m.points, axis=1)[:, None]
         return np.abs(s.single_layer(m.points, n) * 8 * np.pi).max() / (16 * np.pi / 3)
     order, errs = eoc(spheres, err)
-    assert order > 0.8, (order, errs)
-    assert errs[-1] < 2e-3
+    assert order > 1.0, (order, errs)
+    assert errs[-1] < 2e-4
+
+
+def sphere_normal_harmonic(l):
+    """(P, grad P, A_l, B_l) for a degree-l solid harmonic P and the closed form of the single
+    layer of the normal load n Y_l (Y_l = P on the unit sphere):
+
+        Int G . (n Y_l) dS = A_l Y_l n + B_l grad_s Y_l,
+        A_l = 16 pi l (l+1) / ((2l-1)(2l+1)(2l+3)),   B_l = 24 pi / ((2l-1)(2l+1)(2l+3)).
+
+    Derivation: G_ij = 2 delta_ij / r - d/dx_i [(x_j - y_j) / r], so S[f] = 2 Phi - grad(x . Phi - Psi)
+    with the Laplace single layers Phi_j = Int f_j / r dS, Psi = Int y . f / r dS; on the unit
+    sphere y_j Y_l splits into the harmonics (x_j P - r^2 d_j P / (2l+1)) + d_j P / (2l+1), and
+    Int Y_k / r dS = 4 pi r^k Y_k / (2k+1) inside.  (l = 0: S[n] = 0; l = 1 with the constant
+    density e = (e.n) n + grad_s(e.x) reproduces 16 pi / 3; both are checked elsewhere in this
+    file.  Independently checked against a target-centred polar quadrature of the smooth
+    sphere to 1e-13 when written.)"""
+    d = (2 * l - 1) * (2 * l + 1) * (2 * l + 3)
+    A, B = 16 * np.pi * l * (l + 1) / d, 24 * np.pi / d
+    if l == 1:
+        return (lambda x: x[:, 0], lambda x: np.tile([1.0, 0.0, 0.0], (len(x), 1)), A, B)
+    if l == 2:
+        return (lambda x: x[:, 0] * x[:, 1],
+                lambda x: np.stack([x[:, 1], x[:, 0], 0 * x[:, 0]], 1), A, B)
+    return (lambda x: x[:, 0] * x[:, 1] * x[:, 2],
+            lambda x: np.stack([x[:, 1] * x[:, 2], x[:, 0] * x[:, 2], x[:, 0] * x[:, 1]], 1), A, B)
+
+
+@pytest.mark.parametrize("l", [1, 2, 3])
+def test_single_layer_of_normal_harmonic_load_is_second_order(spheres, l):
+    # Closed form: sphere_normal_harmonic.  The load is purely normal, so the normal-load
+    # subtraction leaves a density that vanishes at the target and the far-field vertex rule's
+    # O(h) error is gone.  Measured max errors (relative to 16 pi / 3), levels 2, 3, 4 (5):
+    #   l = 1: 8.8e-3, 2.1e-3, 5.2e-4 (1.3e-4): order 2.05 (levels 3-5: 1.99)
+    #   l = 2: 2.9e-3, 6.2e-4, 1.3e-4 (3.1e-5): order 2.26 (2.17)
+    #   l = 3: 1.0e-3, 2.2e-4, 4.3e-5 (1.1e-5): order 2.29 (2.15)
+    # Without the subtraction (smaller at level 2, but stalling at O(h) or worse):
+    #   l = 1: 4.8e-3, 1.3e-3, 5.6e-4 (4.0e-4); l = 2: 1.2e-3, 2.6e-4, 2.9e-4 (1.8e-4);
+    #   l = 3: 5.2e-4, 6.3e-5, 8.8e-5 (5.6e-5).
+    P, gradP, A, B = sphere_normal_harmonic(l)
+
+    def err(m, s):
+        x = m.points
+        n = x / np.linalg.norm(x, axis=1)[:, None]
+        Y = P(n)[:, None]
+        grad_s = gradP(n) - l * Y * n      # d P / dr = l Y on the unit sphere
+        exact = A * Y * n + B * grad_s
+        return np.abs(s.single_layer(x, Y * n) * 8 * np.pi - exact).max() / (16 * np.pi / 3)
+    order, errs = eoc(spheres, err)
+    assert order > 1.8, (order, errs)
+    assert errs[-1] < 1e-3, errs
+
+
+@pytest.mark.parametrize("lam", [1.0, 5.0])
+@pytest.mark.parametrize("field", ["unit", "lumped"])
+def test_uniform_normal_load_gives_zero_velocity(field, lam):
+    # A uniform pressure on a closed surface moves no fluid (S[n] = 0).  With the subtraction the
+    # discrete density p nu - c_i nu is identically zero for the load p nu (nu the solver's nodal
+    # normal field: unit vertex normals, or a_j / w_j, which is exactly the nodal force density
+    # of a pressure), so the velocity is zero to float64 round-off (1e-13 of the load, which
+    # would give ~0.1 |p| without the identity) on an arbitrary, jittered, non-convex-ish mesh,
+    # for lambda = 1 and in the lambda != 1 right-hand side.
+    m = spheroid(2.0, 2)
+    rng = np.random.default_rng(21)
+    x = m.points + 0.03 * rng.normal(size=m.points.shape)
+    w, a = np.zeros(m.n_points), np.zeros((m.n_points, 3))
+    bk.nodal_geometry(x, m.triangles, w, a)
+    nu = a / np.linalg.norm(a, axis=1)[:, None] if field == "unit" else a / w[:, None]
+    p = 2.5
+    solver = StokesSolver(m, lam, flow=ZERO_FLOW, normal_subtraction=field)
+    u = solver.velocity(x, p * nu)
+    assert np.abs(u).max() < 1e-13 * p
+    # the same load without the subtraction moves the nodes at O(h) (sanity of the test)
+    u_off = StokesSolver(m, lam, flow=ZERO_FLOW, normal_subtraction=None).velocity(x, p * nu)
+    assert np.abs(u_off).max() > 1e-3 * p
 
 
 def test_stresslet_flux_is_minus_4pi(spheres):
@@ -145,9 +225,14 @@ def test_double_layer_spectrum_on_sphere(spheres):
 @pytest.mark.parametrize("lam", [0.01, 0.2, 1.0, 5.0, 100.0])
 def test_uniform_traction_translates_sphere_at_stokes_velocity(spheres, lam):
     # DESIGN.md section 5: uniform traction F/(4 pi a^2) on a sphere moves it rigidly at
-    # U = F / (6 pi mu a) for every lambda.  Measured errors (lambda = 0.01 .. 100) 1.2-1.5e-2,
-    # 2.0-3.0e-3, 0.07-0.9e-3: orders 2.0-3.8 (O(h^2) geometry).  GMRES iterations (tol 1e-10)
-    # 5-8 at every lambda thanks to the deflation (bounded: asserted <= 10).
+    # U = F / (6 pi mu a) for every lambda.  Measured errors, levels 2-4, with the normal-load
+    # subtraction: lambda = 0.01: 1.7e-2, 6.3e-3, 2.4e-3 (order 1.4); 0.2: order 1.55;
+    # 1: 1.5e-2, 4.2e-3, 1.1e-3 (1.9); 5: 2.4; 100: 1.4e-2, 2.7e-3, 2.5e-4 (2.9).  A constant
+    # traction is 1/3 tangential, and the tangential part keeps the O(h) far-field error (module
+    # docstring); without the subtraction its O(h) errors happened to cancel against those of
+    # the normal part on the sphere (orders 2.0-3.8, level 4 0.07-0.9e-3).  Thresholds: measured
+    # less ~0.2 in order, 1.25x at level 4.  GMRES iterations (tol 1e-10) 5-8 at every lambda
+    # thanks to the deflation (bounded: asserted <= 10).
     F = np.array([1.0, 0.3, -0.2])
     U = F / (6 * np.pi)
 
@@ -157,8 +242,8 @@ def test_uniform_traction_translates_sphere_at_stokes_velocity(spheres, lam):
         assert solver.last_iterations <= 10
         return np.abs(u - U).max() / np.linalg.norm(U)
     order, errs = eoc(spheres, err)
-    assert order > 1.6, (order, errs)
-    assert errs[-1] < 2e-3
+    assert order > 1.2, (order, errs)
+    assert errs[-1] < 3e-3
 
 
 @pytest.mark.parametrize("lam", [0.01, 0.2, 5.0, 100.0])

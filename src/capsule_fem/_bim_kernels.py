@@ -22,6 +22,9 @@ Quadrature (the "point sum + local correction" split):
   point sum's vertex-rule value for those triangles is subtracted.
 * Triangles containing the target (double layer): exactly zero (the flat triangle contains
   x_i, so r . n_t = 0); the vertex rule also gives zero, so no correction is needed.
+* Normal-load subtraction (single layer): each target i integrates its own density
+  f - c_i nu (nu a nodal normal field, c_i nu_i the normal part of f_i), legitimate because
+  Int G . n dS = 0 at surface points; the pair loop pays 3 extra FMAs for it.
 * Near triangles of the single layer (listed per target by the caller, with the vertex
   nearest the target first): a conical-product Gauss rule on the Duffy map from that vertex,
   minus the vertex-rule value.  The double layer gets no near correction: its subtracted
@@ -125,10 +128,14 @@ def stresslet_matrix(x, a, mat):
 
 
 @njit(cache=True)
-def _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, gv, gw):
-    """Self-triangle correction of node i (see stokeslet_self_correction)."""
+def _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, nu, ci, gv, gw):
+    """Self-triangle correction of node i for the density f - ci nu (see
+    stokeslet_self_correction)."""
     nq = gv.shape[0]
     s0 = 0.0; s1 = 0.0; s2 = 0.0
+    # density at the target vertex (its normal part is removed when ci is the target's
+    # normal load, see single_layer)
+    q00 = f[i, 0] - ci * nu[i, 0]; q01 = f[i, 1] - ci * nu[i, 1]; q02 = f[i, 2] - ci * nu[i, 2]
     for k in range(ptr[i], ptr[i + 1]):
         t = ring_tri[k]
         c = ring_corner[k]
@@ -140,19 +147,21 @@ def _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, gv, gw):
         c1 = e12 * e20 - e10 * e22
         c2 = e10 * e21 - e11 * e20
         area = 0.5 * np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        q10 = f[i1, 0] - ci * nu[i1, 0]; q11 = f[i1, 1] - ci * nu[i1, 1]; q12 = f[i1, 2] - ci * nu[i1, 2]
+        q20 = f[i2, 0] - ci * nu[i2, 0]; q21 = f[i2, 1] - ci * nu[i2, 1]; q22 = f[i2, 2] - ci * nu[i2, 2]
         a0 = 0.0; a1 = 0.0; a2 = 0.0
         for m in range(nq):
             v = gv[m]
             d0 = (1.0 - v) * e10 + v * e20
             d1 = (1.0 - v) * e11 + v * e21
             d2 = (1.0 - v) * e12 + v * e22
-            p0 = f[i, 0] + (1.0 - v) * f[i1, 0] + v * f[i2, 0]
-            p1 = f[i, 1] + (1.0 - v) * f[i1, 1] + v * f[i2, 1]
-            p2 = f[i, 2] + (1.0 - v) * f[i1, 2] + v * f[i2, 2]
+            p0 = q00 + (1.0 - v) * q10 + v * q20
+            p1 = q01 + (1.0 - v) * q11 + v * q21
+            p2 = q02 + (1.0 - v) * q12 + v * q22
             g0, g1, g2 = stokeslet_dot(d0, d1, d2, p0, p1, p2)
             a0 += gw[m] * g0; a1 += gw[m] * g1; a2 += gw[m] * g2
-        v10, v11, v12 = stokeslet_dot(e10, e11, e12, f[i1, 0], f[i1, 1], f[i1, 2])
-        v20, v21, v22 = stokeslet_dot(e20, e21, e22, f[i2, 0], f[i2, 1], f[i2, 2])
+        v10, v11, v12 = stokeslet_dot(e10, e11, e12, q10, q11, q12)
+        v20, v21, v22 = stokeslet_dot(e20, e21, e22, q20, q21, q22)
         s0 += area * (a0 - (v10 + v20) / 3.0)
         s1 += area * (a1 - (v11 + v21) / 3.0)
         s2 += area * (a2 - (v12 + v22) / 3.0)
@@ -160,9 +169,10 @@ def _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, gv, gw):
 
 
 @njit(cache=True, parallel=True)
-def stokeslet_self_correction(x, tris, ptr, ring_tri, ring_corner, f, gv, gw, out):
+def stokeslet_self_correction(x, tris, ptr, ring_tri, ring_corner, f, nu, c, gv, gw, out):
     """out_i += sum over triangles t containing node i of
-    [Duffy-rule Int_t G(x - x_i) . f dS  -  vertex-rule value (A_t/3) sum_{a != i} G(x_a - x_i) . f_a].
+    [Duffy-rule Int_t G(x - x_i) . q dS  -  vertex-rule value (A_t/3) sum_{a != i} G(x_a - x_i) . q_a],
+    q = f - c_i nu the target's density (c = 0: plain f).
 
     ptr/ring_tri/ring_corner: CSR list of the triangles around each node and the corner
     (0, 1, 2) the node occupies.  gv, gw: Gauss-Legendre nodes and weights on [0, 1].
@@ -170,13 +180,13 @@ def stokeslet_self_correction(x, tris, ptr, ring_tri, ring_corner, f, gv, gw, ou
     d(v) = (1 - v)(x_1 - x_i) + v (x_2 - x_i)  (G is homogeneous of degree -1).
     """
     for i in prange(x.shape[0]):
-        s0, s1, s2 = _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, gv, gw)
+        s0, s1, s2 = _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, nu, c[i], gv, gw)
         out[i, 0] += s0; out[i, 1] += s1; out[i, 2] += s2
 
 
 @njit(cache=True)
-def _near_target(i, x, ptr, near_vtx, f, gu, gw):
-    """Near-triangle correction of node i for the single layer.
+def _near_target(i, x, ptr, near_vtx, f, nu, ci, gu, gw):
+    """Near-triangle correction of node i for the single layer of the density f - ci nu.
 
     near_vtx[k] = (j0, j1, j2): the k-th near triangle's vertices in CCW order starting at the
     corner nearest the target (chosen once by the caller).  Conical-product Gauss rule on the
@@ -195,6 +205,9 @@ def _near_target(i, x, ptr, near_vtx, f, gu, gw):
         c2 = e10 * e21 - e11 * e20
         jac = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)  # 2 A
         h0 = x[j0, 0] - xi0; h1 = x[j0, 1] - xi1; h2 = x[j0, 2] - xi2
+        q00 = f[j0, 0] - ci * nu[j0, 0]; q01 = f[j0, 1] - ci * nu[j0, 1]; q02 = f[j0, 2] - ci * nu[j0, 2]
+        q10 = f[j1, 0] - ci * nu[j1, 0]; q11 = f[j1, 1] - ci * nu[j1, 1]; q12 = f[j1, 2] - ci * nu[j1, 2]
+        q20 = f[j2, 0] - ci * nu[j2, 0]; q21 = f[j2, 1] - ci * nu[j2, 1]; q22 = f[j2, 2] - ci * nu[j2, 2]
         a0 = 0.0; a1 = 0.0; a2 = 0.0
         for mu in range(nq):
             u = gu[mu]
@@ -205,14 +218,14 @@ def _near_target(i, x, ptr, near_vtx, f, gu, gw):
                 r0 = h0 + b1 * e10 + b2 * e20
                 r1 = h1 + b1 * e11 + b2 * e21
                 r2 = h2 + b1 * e12 + b2 * e22
-                p0 = b0 * f[j0, 0] + b1 * f[j1, 0] + b2 * f[j2, 0]
-                p1 = b0 * f[j0, 1] + b1 * f[j1, 1] + b2 * f[j2, 1]
-                p2 = b0 * f[j0, 2] + b1 * f[j1, 2] + b2 * f[j2, 2]
+                p0 = b0 * q00 + b1 * q10 + b2 * q20
+                p1 = b0 * q01 + b1 * q11 + b2 * q21
+                p2 = b0 * q02 + b1 * q12 + b2 * q22
                 g0, g1, g2 = stokeslet_dot(r0, r1, r2, p0, p1, p2)
                 a0 += wgt * g0; a1 += wgt * g1; a2 += wgt * g2
-        v00, v01, v02 = stokeslet_dot(h0, h1, h2, f[j0, 0], f[j0, 1], f[j0, 2])
-        v10, v11, v12 = stokeslet_dot(h0 + e10, h1 + e11, h2 + e12, f[j1, 0], f[j1, 1], f[j1, 2])
-        v20, v21, v22 = stokeslet_dot(h0 + e20, h1 + e21, h2 + e22, f[j2, 0], f[j2, 1], f[j2, 2])
+        v00, v01, v02 = stokeslet_dot(h0, h1, h2, q00, q01, q02)
+        v10, v11, v12 = stokeslet_dot(h0 + e10, h1 + e11, h2 + e12, q10, q11, q12)
+        v20, v21, v22 = stokeslet_dot(h0 + e20, h1 + e21, h2 + e22, q20, q21, q22)
         s0 += jac * (a0 - (v00 + v10 + v20) / 6.0)
         s1 += jac * (a1 - (v01 + v11 + v21) / 6.0)
         s2 += jac * (a2 - (v02 + v12 + v22) / 6.0)
@@ -220,10 +233,10 @@ def _near_target(i, x, ptr, near_vtx, f, gu, gw):
 
 
 @njit(cache=True, parallel=True)
-def near_correction(x, ptr, near_vtx, f, gu, gw, out):
-    """out_i += near-triangle correction of the single layer (see _near_target)."""
+def near_correction(x, ptr, near_vtx, f, nu, c, gu, gw, out):
+    """out_i += near-triangle correction of the single layer of f - c_i nu (see _near_target)."""
     for i in prange(x.shape[0]):
-        s0, s1, s2 = _near_target(i, x, ptr, near_vtx, f, gu, gw)
+        s0, s1, s2 = _near_target(i, x, ptr, near_vtx, f, nu, c[i], gu, gw)
         out[i, 0] += s0; out[i, 1] += s1; out[i, 2] += s2
 
 
@@ -248,26 +261,74 @@ def stresslet_flux(x, a, out):
                     out[i, p, m] += c * r[p] * r[m]
 
 
+@njit(cache=True)
+def normal_field(w, a, unit, nu):
+    """Nodal normal field of the normal-load subtraction: nu_j = a_j / |a_j| (unit = True: the
+    area-weighted vertex normal) or a_j / w_j (the lumped P1 projection of the face normals;
+    a uniform pressure p puts exactly the load p a_j / w_j on the nodes)."""
+    for j in range(a.shape[0]):
+        if unit:
+            s = 1.0 / np.sqrt(a[j, 0] * a[j, 0] + a[j, 1] * a[j, 1] + a[j, 2] * a[j, 2])
+        else:
+            s = 1.0 / w[j]
+        nu[j, 0] = a[j, 0] * s; nu[j, 1] = a[j, 1] * s; nu[j, 2] = a[j, 2] * s
+
+
+@njit(cache=True)
+def normal_load(f, nu, c):
+    """c_i = (f_i . nu_i) / (nu_i . nu_i): the multiple of the nodal normal field nu that
+    carries f's normal load at node i (f_i - c_i nu_i is tangential)."""
+    for i in range(f.shape[0]):
+        c[i] = ((f[i, 0] * nu[i, 0] + f[i, 1] * nu[i, 1] + f[i, 2] * nu[i, 2])
+                / (nu[i, 0] * nu[i, 0] + nu[i, 1] * nu[i, 1] + nu[i, 2] * nu[i, 2]))
+
+
 @njit(cache=True, parallel=True, fastmath=True)
-def single_layer(x, w, f, tris, ptr, ring_tri, ring_corner, gv, gw, nptr, near_vtx, gq, gqw, out):
-    """Fused S[f] at the nodes: point sum with weights w, self-triangle and near corrections
-    (one parallel launch; same arithmetic as stokeslet_sum + the two corrections)."""
+def single_layer(x, w, a, f, subtract, nu, c, tris, ptr, ring_tri, ring_corner, gv, gw, nptr,
+                 near_vtx, gq, gqw, out):
+    """Fused single layer at the nodes, out_i = S[f - c_i nu](x_i): point sum with weights w,
+    self-triangle and near corrections, all of the target's own density f - c_i nu (one
+    parallel launch; same arithmetic as stokeslet_sum + the two corrections).
+
+    subtract: 0 = plain S[f] (c = 0); 1 / 2 = normal-load subtraction with the unit / lumped
+    nodal normal field nu = normal_field(w, a) and c_i = normal_load(f, nu) (both written to
+    the work arrays nu, c).  Then out_i = S[f](x_i) - c_i S[nu](x_i), which is consistent
+    because S[n] = 0 at the points of a closed surface (Pozrikidis 1992): the subtracted density
+    has no normal part at the target, which removes the O(h) far-field vertex-rule error of the
+    normal load, and a uniform normal load c nu gives exactly zero.
+    """
     n = x.shape[0]
+    if subtract == 0:
+        c[:] = 0.0
+        nu[:, :] = 0.0
+    else:
+        normal_field(w, a, subtract == 1, nu)
+        normal_load(f, nu, c)
+    # pre-weighted densities: the pair loop then costs the floor's arithmetic + 3 FMAs
+    wf = np.empty((n, 3))
+    wn = np.empty((n, 3))
+    for j in range(n):
+        for k in range(3):
+            wf[j, k] = w[j] * f[j, k]
+            wn[j, k] = w[j] * nu[j, k]
     for i in prange(n):
         xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+        ci = c[i]
         s0 = 0.0; s1 = 0.0; s2 = 0.0
         for j in range(n):
             r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
             d2 = r0 * r0 + r1 * r1 + r2 * r2
             inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
-            inv = inv * (d2 != 0.0) * w[j]
-            g0 = f[j, 0]; g1 = f[j, 1]; g2 = f[j, 2]
-            c = (r0 * g0 + r1 * g1 + r2 * g2) * inv / (d2 + (d2 == 0.0))
-            s0 += g0 * inv + r0 * c
-            s1 += g1 * inv + r1 * c
-            s2 += g2 * inv + r2 * c
-        a0, a1, a2 = _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, gv, gw)
-        b0, b1, b2 = _near_target(i, x, nptr, near_vtx, f, gq, gqw)
+            inv = inv * (d2 != 0.0)
+            g0 = wf[j, 0] - ci * wn[j, 0]
+            g1 = wf[j, 1] - ci * wn[j, 1]
+            g2 = wf[j, 2] - ci * wn[j, 2]
+            cc = (r0 * g0 + r1 * g1 + r2 * g2) * inv * inv * inv
+            s0 += g0 * inv + r0 * cc
+            s1 += g1 * inv + r1 * cc
+            s2 += g2 * inv + r2 * cc
+        a0, a1, a2 = _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, nu, ci, gv, gw)
+        b0, b1, b2 = _near_target(i, x, nptr, near_vtx, f, nu, ci, gq, gqw)
         out[i, 0] = s0 + a0 + b0; out[i, 1] = s1 + a1 + b1; out[i, 2] = s2 + a2 + b2
 
 

@@ -28,10 +28,31 @@ from the previous call's solution; up to ``dense_max_nodes`` the double-layer ma
 assembled once per call (a dense LU of the same operator was over 20x slower at 162 nodes,
 benchmarks/stokes.py).  See _bim_kernels for the quadrature.
 
-Accuracy (icospheres, levels 2-4, tests/test_stokes.py): smooth single-layer identities and
-the uniform-traction / Taylor-rate solutions converge as O(h^2); the single layer of a
-varying density (e.g. Int G . n dS = 0) as O(h), the far-field vertex rule's error from
-triangles a few h away; the double-layer spectrum as O(h^2).  GMRES needs 5-8 iterations
+Normal-load subtraction (Pozrikidis 1992): Int G(x0, x) . n(x) dS(x) = 0 for x0 on a closed
+surface, so S[f](x_i) = S[f - (f_i . n_i) n](x_i).  The solver evaluates the right-hand side
+with the discrete normal field nu (default: unit area-weighted vertex normals) and
+c_i = f_i . nu_i / |nu_i|^2 inside the fused kernel (same N^2 pass, no extra cost measured):
+the normal part of the density then vanishes at the target, which removes the O(h) error the
+far-field vertex rule makes on the normal load (its error from triangles a few h away), and a
+uniform normal load c nu gives exactly zero velocity.  Used for lambda = 1 and in the
+lambda != 1 right-hand side.  The tangential part of a load keeps the O(h) far-field error (no
+closed-form identity for a tangential density on a general surface).
+
+Accuracy (icospheres, levels 2-4, tests/test_stokes.py): the single layer of normal loads
+n Y_l converges as O(h^2) (l = 1, 2, 3; was O(h) without the subtraction), Int G . n dS = 0
+as O(h^1.3); Int G dS = (16 pi/3) I as O(h^1.9) at these levels and the uniform-traction
+translation as O(h^1.4) (lambda = 0.01) to O(h^2.9) (lambda = 100): a constant density is
+partly tangential, and without the subtraction its tangential and normal O(h) errors happened
+to cancel on the sphere (orders 2.0-3.8 then).  The double-layer spectrum and the Taylor rate
+converge as O(h^2).  At level 2 the error left on smooth normal loads is mostly the flat
+P1 geometry's: for n Y_2 the solver is 4.9 % off the sphere's value, converged quadrature on
+the same polyhedron 3.9 %; the unsubtracted rule's 2.0 % there came from a partial
+cancellation of its quadrature error against that geometric error.
+Volume drift of the AR-2 capsule benchmark scene (examples/prolate_shear.toml, volume
+correction off; fits of V/V0 - 1 against t): level 2: -2.3e-2 per unit time without the
+subtraction (t in [0, 2]), -6.9e-4 with it (t in [0, 2]; -2.5e-4 over [0, 10]; the lumped
+normal a_j / w_j gives -3.4e-3); level 3: -1.2e-2 without, -6.2e-5 with it (+3.5e-5 over
+[0, 10]); lambda = 5, level 2: -5.0e-3 without, -4.1e-4 with it.  GMRES needs 5-8 iterations
 (tol 1e-8, cold start) for lambda from 0.01 to 100 on a sphere, up to ~17 on an AR = 5 spheroid.
 """
 from __future__ import annotations
@@ -188,6 +209,13 @@ class StokesSolver:
         converged near rule at levels 2 / 3, 1.2x cheaper than 3) and of the 1-D Duffy
         integral over the node's own triangles (8: ~1e-6 relative on a right isosceles
         triangle, spectral).
+    normal_subtraction : "unit", "lumped" or None
+        Nodal normal field of the normal-load subtraction: "unit" (default) the unit
+        area-weighted vertex normals a_j / |a_j|; "lumped" a_j / w_j (a uniform pressure p
+        puts exactly p a_j / w_j on the nodes, so that load gives zero velocity); None
+        disables the subtraction (first-order single layer of the normal load).  Both fields
+        give O(h^2) for normal loads and the same errors on a sphere; "unit" was chosen for the
+        smaller volume drift measured in the capsule benchmark scene (see module docstring).
     tol, restart, max_iterations : GMRES controls (relative residual).
     dense_max_nodes : int
         Up to this many nodes the double-layer operator is assembled as a dense matrix once per
@@ -196,7 +224,12 @@ class StokesSolver:
 
     def __init__(self, mesh, viscosity_ratio: float = 1.0, flow=SimpleShear(), *, near_rings: int = 1,
                  near_order: int = 2, self_order: int = 8, tol: float = 1e-8, restart: int = 40,
-                 max_iterations: int = 200, dense_max_nodes: int = 400):
+                 max_iterations: int = 200, dense_max_nodes: int = 400,
+                 normal_subtraction: str | None = "unit"):
+        if normal_subtraction not in ("lumped", "unit", None):
+            raise ValueError(f"normal_subtraction must be 'lumped', 'unit' or None, got {normal_subtraction!r}")
+        self.normal_subtraction = normal_subtraction
+        self._subtract = {None: 0, "unit": 1, "lumped": 2}[normal_subtraction]
         lam = float(viscosity_ratio)
         if not np.isfinite(lam) or lam <= 0.0:
             raise ValueError(f"viscosity_ratio must be a finite positive number, got {viscosity_ratio!r}")
@@ -217,6 +250,8 @@ class StokesSolver:
         self.kappa = (1.0 - lam) / (1.0 + lam)
         # workspace
         self._w = np.zeros(n)
+        self._c = np.zeros(n)
+        self._nu = np.zeros((n, 3))
         self._a = np.zeros((n, 3))
         self._out = np.zeros((n, 3))
         self._mat = np.zeros((3 * n, 3 * n)) if (self.dense and lam != 1.0) else None
@@ -235,18 +270,19 @@ class StokesSolver:
 
     # ------------------------------------------------------------------ operators
     def _single_layer_raw(self, x, f):
-        """Int G . f dS at the nodes (no prefactor); geometry must be current."""
+        """Int G . f dS at the nodes (no prefactor), with the normal load subtracted when
+        enabled: S[f](x_i) - c_i S[nu](x_i); geometry must be current."""
         f = np.ascontiguousarray(f, dtype=np.float64)
         out = np.empty((self.n_points, 3))
         ptr, rt, rc = self._ring
         g, gw = self._gn
-        bk.single_layer(x, self._w, f, self.triangles, ptr, rt, rc, self._gs[0], self._gs[1],
-                        self._near[0], self._near[1], g, gw, out)
+        bk.single_layer(x, self._w, self._a, f, self._subtract, self._nu, self._c, self.triangles,
+                        ptr, rt, rc, self._gs[0], self._gs[1], self._near[0], self._near[1], g, gw, out)
         return out
 
     def single_layer(self, points, f):
         """(1/(8 pi)) Int G . f dS at the nodes: the velocity a P1 force density f (mu = 1)
-        induces in an unbounded fluid, (N, 3)."""
+        induces in an unbounded fluid, (N, 3) (normal load subtracted, as in velocity())."""
         x = self._geometry(points)
         return self._single_layer_raw(x, f) / (8.0 * np.pi)
 
