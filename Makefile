@@ -1,4 +1,4 @@
-# capsule-fem: the two commands of the README.
+# capsule-fem: the two commands of the README (plus validate/bench).
 #   make demo  -- set up .venv (if missing) and run the main example
 #   make test  -- set up .venv (if missing) and run the test suite
 PYTHON ?= python3
@@ -12,6 +12,7 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
+	@$(PY) -c "from capsule_fem.render import check_renderer; ok, msg = check_renderer(); print('off-screen renderer: ok' if ok else 'WARNING (pictures unavailable): ' + msg)"
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -66,7 +66,19 @@ def add_run(sub) -> None:
     p.set_defaults(func=_cmd_run)
 
 
-COMMANDS = [add_run]
+def _lazy(module: str, name: str):
+    # subcommand modules import heavy libraries (matplotlib, dask): load on use only
+    def add(sub):
+        import importlib
+        getattr(importlib.import_module(f"capsule_fem.{module}"), name)(sub)
+    return add
+
+
+COMMANDS = [add_run,
+            _lazy("cli_analysis", "add_analyze_parser"),
+            _lazy("cli_pictures", "add_render_parser"),
+            _lazy("cli_pictures", "add_plot_parser"),
+            _lazy("cli_sweep", "add_sweep_parser")]
 
 
 def build_parser() -> argparse.ArgumentParser:

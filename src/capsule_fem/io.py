@@ -42,7 +42,7 @@ DIAGNOSTICS_ATTRS = {
     "area": ("a^2", "surface area"),
     "energy_shear": ("G a^2", "in-plane (shear and area) membrane energy"),
     "energy_bending": ("G a^2", "bending energy"),
-    "dt": ("1/gammadot", "time step taken at this row"),
+    "dt": ("1/gammadot", "adaptive time step allowed at this state (dt_factor Ca l_min, bending cap); the step actually taken may be shorter to land on an output time"),
     "particle_stress": ("mu gammadot (per volume fraction)", "paper Eq. 9, (3, 3) per row"),
     "markers": ("a", "positions of the material marker points, (k, 3) per row"),
 }
