@@ -32,7 +32,8 @@ def _key(sc):
 
 
 def test_every_case_has_a_valid_scene_at_the_paper_resolution():
-    scenes = {p.stem: load_scene(p) for p in sorted(PAPER.glob("*.toml"))}
+    # sweep_*.toml beside the scenes are sweep files (issue 7), not scenes
+    scenes = {p.stem: load_scene(p) for p in sorted(PAPER.glob("*.toml")) if not p.stem.startswith("sweep_")}
     level2 = {_key(s) for n, s in scenes.items() if s.capsule.mesh_level == 2 and not n.startswith("U_")}
     level3 = {_key(s) for s in scenes.values() if s.capsule.mesh_level == 3}
     want = {(kb, lam, ca, float(al)) for kb, lam, cas, als in CASES for ca, al in itertools.product(cas, als)}

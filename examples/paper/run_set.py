@@ -51,7 +51,7 @@ COLUMNS = ["case", "set", "mesh_level", "bending_modulus", "viscosity_ratio", "c
 # ----------------------------------------------------------------------------- cases
 def discover(folder: Path = HERE) -> dict:
     """{name: scene path} of the scene files in ``folder``."""
-    return {p.stem: p for p in sorted(folder.glob("*.toml"))}
+    return {p.stem: p for p in sorted(folder.glob("*.toml")) if not p.stem.startswith("sweep_")}  # sweep files are not scenes
 
 
 def select(tokens, cases: dict) -> list[str]:
