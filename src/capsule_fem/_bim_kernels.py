@@ -400,3 +400,129 @@ def deflated_operator(ku, u, a, nv, w, V, kappa, out):
             p += V[i, k] * coef[k]
         du = ku[i] / FOUR_PI - u[i] - nv[i] * r + p
         out[i] = u[i] - kappa * du
+
+
+@njit(cache=True, inline="always")
+def _deflated_apply(dense, mat, x, a3, a, nv, w, V, kappa, u, ku, out):
+    """out = (I - kappa (D - N + P)) u through the dense matrix (dense) or the matrix-free
+    stresslet sum; ku is scratch (3N,).  Inlined, so that its prange loops become parallel
+    loops of the caller (calling a separately compiled parallel kernel from compiled code
+    slowed every later parallel launch ~100x under the OpenMP layer, measured)."""
+    n = x.shape[0]
+    if dense:
+        m3 = mat.shape[0]
+        for i in prange(m3):
+            acc = 0.0
+            for j in range(m3):
+                acc += mat[i, j] * u[j]
+            ku[i] = acc
+    else:
+        for i in prange(n):
+            xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+            qi0 = u[3 * i]; qi1 = u[3 * i + 1]; qi2 = u[3 * i + 2]
+            s0 = 0.0; s1 = 0.0; s2 = 0.0
+            for j in range(n):
+                r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
+                d2 = r0 * r0 + r1 * r1 + r2 * r2
+                inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
+                inv = inv * (d2 != 0.0)
+                inv2 = inv * inv
+                c = (-6.0 * ((u[3 * j] - qi0) * r0 + (u[3 * j + 1] - qi1) * r1
+                             + (u[3 * j + 2] - qi2) * r2)
+                     * (r0 * a3[j, 0] + r1 * a3[j, 1] + r2 * a3[j, 2]) * inv * inv2 * inv2)
+                s0 += r0 * c; s1 += r1 * c; s2 += r2 * c
+            ku[3 * i] = s0; ku[3 * i + 1] = s1; ku[3 * i + 2] = s2
+    deflated_operator(ku, u, a, nv, w, V, kappa, out)
+
+
+@njit(cache=True, inline="always")
+def _vdot(p, q):
+    s = 0.0
+    for i in range(p.shape[0]):
+        s += p[i] * q[i]
+    return s
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def gmres_deflated(dense, mat, x, a3, a, nv, w, V, kappa, b, x0, tol, restart, max_iterations,
+                   sol):
+    """Restarted GMRES (modified Gram-Schmidt Arnoldi, Givens rotations) on the deflated
+    second-kind operator of :func:`_deflated_apply`, all in one compiled call (the same
+    algorithm as ``stokes.gmres``; it stops when the Givens residual estimate |g_k+1| of the
+    Arnoldi cycle is <= tol ||b||, or when the true residual ||b - A x|| <= tol ||b|| at the
+    start of a cycle -- the latter is the only check of a warm start that is already good).
+
+    Writes the solution into ``sol`` (3N,) and returns the number of Arnoldi matvecs."""
+    m3 = b.shape[0]
+    bnorm = np.sqrt(_vdot(b, b))
+    if bnorm == 0.0:
+        sol[:] = 0.0
+        return 0
+    sol[:] = x0
+    ku = np.empty(m3)
+    r = np.empty(m3)
+    total = 0
+    while True:
+        _deflated_apply(dense, mat, x, a3, a, nv, w, V, kappa, sol, ku, r)
+        for i in range(m3):
+            r[i] = b[i] - r[i]
+        beta = np.sqrt(_vdot(r, r))
+        if beta <= tol * bnorm or total >= max_iterations:
+            return total
+        m = min(restart, max_iterations - total)
+        Q = np.empty((m + 1, m3))
+        H = np.zeros((m + 1, m))
+        cs = np.zeros(m)
+        sn = np.zeros(m)
+        g = np.zeros(m + 1)
+        g[0] = beta
+        for i in range(m3):
+            Q[0, i] = r[i] / beta
+        k_done = 0
+        converged = False
+        for k in range(m):
+            wk = Q[k + 1]
+            _deflated_apply(dense, mat, x, a3, a, nv, w, V, kappa, Q[k], ku, wk)
+            total += 1
+            for j in range(k + 1):  # modified Gram-Schmidt
+                hj = _vdot(Q[j], wk)
+                H[j, k] = hj
+                for i in range(m3):
+                    wk[i] -= hj * Q[j, i]
+            h_sub = np.sqrt(_vdot(wk, wk))
+            H[k + 1, k] = h_sub
+            if h_sub > 0.0:
+                for i in range(m3):
+                    wk[i] /= h_sub
+            for j in range(k):  # the previous rotations on the new column
+                t = cs[j] * H[j, k] + sn[j] * H[j + 1, k]
+                H[j + 1, k] = -sn[j] * H[j, k] + cs[j] * H[j + 1, k]
+                H[j, k] = t
+            d = np.hypot(H[k, k], H[k + 1, k])
+            cs[k] = H[k, k] / d
+            sn[k] = H[k + 1, k] / d
+            H[k, k] = d
+            H[k + 1, k] = 0.0
+            g[k + 1] = -sn[k] * g[k]
+            g[k] = cs[k] * g[k]
+            k_done = k + 1
+            if abs(g[k + 1]) <= tol * bnorm or h_sub == 0.0:  # converged or happy breakdown
+                converged = True
+                break
+        # back substitution H y = g (upper triangular k_done x k_done), then x += Q^T y
+        y = np.zeros(k_done)
+        for p in range(k_done - 1, -1, -1):
+            s = g[p]
+            for q in range(p + 1, k_done):
+                s -= H[p, q] * y[q]
+            y[p] = s / H[p, p]
+        for p in range(k_done):
+            yp = y[p]
+            for i in range(m3):
+                sol[i] += yp * Q[p, i]
+        if converged:
+            # |g[k+1]| is the residual norm of the updated iterate in exact arithmetic; the
+            # true relative residual was 5e-9 to 9.6e-9 at tol 1e-8 in every case checked
+            # (lambda 0.01 to 100, sphere and AR 2 / 5 spheroids, levels 2-3, dense and
+            # matrix-free): skip the confirming matvec, ~15 % of a lambda != 1 solve
+            return total

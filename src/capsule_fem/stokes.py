@@ -23,8 +23,10 @@ lambda in [0.01, 100]:
   (I - kappa (D - N + P)) w = rhs and setting u = w - kappa/(1+kappa) P w reproduces the
   undeflated discrete solution exactly (see StokesSolver._solve_second_kind).
 
-The deflated system is solved by GMRES (restarted, relative residual ``tol``), warm-started
-from the previous call's solution; up to ``dense_max_nodes`` the double-layer matrix is
+The deflated system is solved by GMRES (restarted, relative residual ``tol``) in one compiled
+call (``_bim_kernels.gmres_deflated``; ``gmres`` below is the same algorithm in Python), started
+from the linear extrapolation of the previous two calls' solutions (about 2 iterations per time
+step instead of 6-7 from the last solution alone, benchmarks/step.py); up to ``dense_max_nodes`` the double-layer matrix is
 assembled once per call (a dense LU of the same operator was over 20x slower at 162 nodes,
 benchmarks/stokes.py).  See _bim_kernels for the quadrature.
 
@@ -217,6 +219,9 @@ class StokesSolver:
         give O(h^2) for normal loads and the same errors on a sphere; "unit" was chosen for the
         smaller volume drift measured in the capsule benchmark scene (see module docstring).
     tol, restart, max_iterations : GMRES controls (relative residual).
+    extrapolate : bool
+        Start GMRES from the linear extrapolation of the last two solutions (default) rather
+        than from the last one; the answer is the same to ``tol``.
     dense_max_nodes : int
         Up to this many nodes the double-layer operator is assembled as a dense matrix once per
         call (cheaper than on-the-fly sums over several GMRES iterations); above, matrix-free.
@@ -225,7 +230,7 @@ class StokesSolver:
     def __init__(self, mesh, viscosity_ratio: float = 1.0, flow=SimpleShear(), *, near_rings: int = 1,
                  near_order: int = 2, self_order: int = 8, tol: float = 1e-8, restart: int = 40,
                  max_iterations: int = 200, dense_max_nodes: int = 400,
-                 normal_subtraction: str | None = "unit"):
+                 normal_subtraction: str | None = "unit", extrapolate: bool = True):
         if normal_subtraction not in ("lumped", "unit", None):
             raise ValueError(f"normal_subtraction must be 'lumped', 'unit' or None, got {normal_subtraction!r}")
         self.normal_subtraction = normal_subtraction
@@ -257,6 +262,8 @@ class StokesSolver:
         self._mat = np.zeros((3 * n, 3 * n)) if (self.dense and lam != 1.0) else None
         self._V = np.zeros((3 * n, 6))
         self._w_prev = None
+        self.extrapolate = bool(extrapolate)
+        self._mat_none = np.zeros((1, 1))
         self.last_iterations = 0      # GMRES iterations of the last velocity() call (0 for lambda = 1)
         self.last_residual = None     # set only when GMRES hit max_iterations
 
@@ -311,6 +318,29 @@ class StokesSolver:
         rhs = (2.0 / (1.0 + lam)) * uinf + s / (4.0 * np.pi * (1.0 + lam))
         return self._solve_second_kind(x, rhs)
 
+    def _initial_guess(self, b):
+        """GMRES start: linear extrapolation 2 w_n - w_(n-1) of the last two solutions when
+        both are known (its error is O(dt^2) along a trajectory instead of O(dt): about half
+        the iterations in the runner, benchmarks/step.py), else the last solution, else b.
+        ``_w_prev`` holds the last solution, or the last two stacked (2, 3N); either form
+        round-trips through Model.solver_state / restore_solver_state."""
+        wp = self._w_prev
+        if wp is None:
+            return b
+        wp = np.asarray(wp, dtype=np.float64)
+        if wp.ndim == 2:
+            return 2.0 * wp[0] - wp[1] if self.extrapolate else wp[0].copy()
+        return wp.reshape(-1).copy()
+
+    def _remember(self, w):
+        wp = self._w_prev
+        if wp is None or not self.extrapolate:
+            self._w_prev = w
+            return
+        wp = np.asarray(wp, dtype=np.float64)
+        last = wp[0] if wp.ndim == 2 else wp.reshape(-1)
+        self._w_prev = np.stack([w, last])
+
     def _solve_second_kind(self, x, rhs):
         """Solve u - kappa D[u] = rhs with normal-mode and rigid-mode Wielandt deflation."""
         n = self.n_points
@@ -323,29 +353,30 @@ class StokesSolver:
         if self.dense:
             mat = self._mat
             bk.stresslet_matrix(x, self._a, mat)
-            ku = self._out.reshape(-1)
-
-            def kmul(u):
-                bk.dense_matvec(mat, u, ku)
-                return ku
         else:
-            out = self._out
+            mat = self._mat_none
 
-            def kmul(u):
+        def matvec(u):  # only for the residual report after max_iterations
+            if self.dense:
+                ku = mat @ u
+            else:
+                out = np.empty((n, 3))
                 bk.stresslet_sum(x, self._a, u.reshape(n, 3), out)
-                return out.reshape(-1)
-
-        def matvec(u):
+                ku = out.reshape(-1)
             res = np.empty_like(u)
-            bk.deflated_operator(kmul(u), u, a, nv, wts, V, kap, res)
+            bk.deflated_operator(ku, u, a, nv, wts, V, kap, res)
             return res
 
         def project(u):  # P u = V V^T W u
             return np.einsum("ik,k->i", V, np.einsum("ik,i->k", V, np.repeat(wts, 3) * u))
 
         b = rhs.reshape(-1)
-        w0 = self._w_prev if self._w_prev is not None else b
-        w, its = gmres(matvec, b, w0, self.tol, self.restart, self.max_iterations)
+        w0 = self._initial_guess(b)
+        # GMRES in one compiled call (the Python loop of stokes.gmres cost more than the
+        # operator at 162 nodes: benchmarks/step.py)
+        w = np.empty_like(b)
+        its = int(bk.gmres_deflated(self.dense, mat, x, self._a, a, nv, wts, V, kap, b, w0,
+                                    self.tol, self.restart, self.max_iterations, w))
         self.last_residual = None
         if its >= self.max_iterations:
             r = b - matvec(w)
@@ -353,7 +384,7 @@ class StokesSolver:
         if self.last_residual is not None and self.last_residual > self.tol:
             warnings.warn(f"StokesSolver: GMRES stopped after {its} iterations at relative residual "
                           f"{self.last_residual:.2e} > tol {self.tol:.1e}", RuntimeWarning, stacklevel=3)
-        self._w_prev = w
+        self._remember(w)
         self.last_iterations = its
         u = w - (kap / (1.0 + kap)) * project(w)
         return u.reshape(n, 3)

@@ -1,0 +1,178 @@
+"""Numba kernels of the per-step bookkeeping of the time loop (no meshes objects, no scenes).
+
+Each is the fused, allocation-light counterpart of a numpy expression used once per step:
+
+* :func:`guard_scan` -- the checks of ``dynamics.Guards.check`` (non-finite positions,
+  zero-area, flipped and folded triangles, volume, area) in two passes over the triangles;
+* :func:`remove_volume_flux` -- ``kinematics.remove_volume_flux`` (nodal area vectors
+  a_i = (1/6) sum_t (x1 - x0) x (x2 - x0), delta = sum a.v / sum |a|, v - delta a/|a|);
+* :func:`shortest_edge` -- ``Model.shortest_edge`` over a precomputed edge list.
+
+At 162 nodes the numpy versions cost ~0.10 / 0.05 / 0.02 ms per step, mostly call
+overhead of a dozen small array operations (benchmarks/step.py); these run in a few us.
+Conventions: triangles outward CCW; c_t = (x1 - x0) x (x2 - x0) = 2 A_t n_t.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# guard_scan result codes
+OK, NON_FINITE, DEGENERATE, FLIPPED, FOLDED = 0, 1, 2, 3, 4
+
+
+@njit(cache=True)
+def guard_scan(x, tri, n_old, have_old, n_new, vn, out):
+    """Checks of one step, all arrays preallocated.
+
+    x (N, 3) new node positions; tri (M, 3); n_old (M, 3) unit normals of the previous
+    positions (used when ``have_old``); n_new (M, 3) filled with the new unit normals;
+    vn (N, 3) scratch (area-weighted vertex normals).  ``out`` (4,) receives
+    [code, first offending triangle (or -1), number of offenders, 0]; returns (volume, area).
+    The checks run in the order non-finite, degenerate, flipped, folded and stop at the first
+    failing kind (as Guards.check raises at the first)."""
+    n = x.shape[0]
+    m = tri.shape[0]
+    out[0] = OK
+    out[1] = -1
+    out[2] = 0
+    out[3] = 0
+    for i in range(n):
+        if not (math.isfinite(x[i, 0]) and math.isfinite(x[i, 1]) and math.isfinite(x[i, 2])):
+            out[0] = NON_FINITE
+            return 0.0, 0.0
+        vn[i, 0] = 0.0
+        vn[i, 1] = 0.0
+        vn[i, 2] = 0.0
+    vol = 0.0
+    area = 0.0
+    amin = np.inf
+    imin = -1
+    nflip = 0
+    iflip = -1
+    for t in range(m):
+        i0 = tri[t, 0]
+        i1 = tri[t, 1]
+        i2 = tri[t, 2]
+        ux = x[i1, 0] - x[i0, 0]
+        uy = x[i1, 1] - x[i0, 1]
+        uz = x[i1, 2] - x[i0, 2]
+        wx = x[i2, 0] - x[i0, 0]
+        wy = x[i2, 1] - x[i0, 1]
+        wz = x[i2, 2] - x[i0, 2]
+        cx = uy * wz - uz * wy
+        cy = uz * wx - ux * wz
+        cz = ux * wy - uy * wx
+        two_a = math.sqrt(cx * cx + cy * cy + cz * cz)
+        if not (two_a > amin):
+            amin = two_a
+            imin = t
+        vol += x[i0, 0] * cx + x[i0, 1] * cy + x[i0, 2] * cz
+        area += two_a
+        for k in range(3):
+            j = tri[t, k]
+            vn[j, 0] += cx
+            vn[j, 1] += cy
+            vn[j, 2] += cz
+        if two_a > 0.0:
+            inv = 1.0 / two_a
+            n_new[t, 0] = cx * inv
+            n_new[t, 1] = cy * inv
+            n_new[t, 2] = cz * inv
+            if have_old:
+                if n_new[t, 0] * n_old[t, 0] + n_new[t, 1] * n_old[t, 1] + n_new[t, 2] * n_old[t, 2] <= 0.0:
+                    if nflip == 0:
+                        iflip = t
+                    nflip += 1
+    if not (amin > 0.0):
+        out[0] = DEGENERATE
+        out[1] = imin
+        return vol / 6.0, 0.5 * area
+    if nflip > 0:
+        out[0] = FLIPPED
+        out[1] = iflip
+        out[2] = nflip
+        return vol / 6.0, 0.5 * area
+    for i in range(n):
+        s = 1.0 / math.sqrt(vn[i, 0] * vn[i, 0] + vn[i, 1] * vn[i, 1] + vn[i, 2] * vn[i, 2])
+        vn[i, 0] *= s
+        vn[i, 1] *= s
+        vn[i, 2] *= s
+    nfold = 0
+    ifold = -1
+    for t in range(m):
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        for k in range(3):
+            j = tri[t, k]
+            ax += vn[j, 0]
+            ay += vn[j, 1]
+            az += vn[j, 2]
+        if n_new[t, 0] * ax + n_new[t, 1] * ay + n_new[t, 2] * az <= 0.0:
+            if nfold == 0:
+                ifold = t
+            nfold += 1
+    if nfold > 0:
+        out[0] = FOLDED
+        out[1] = ifold
+        out[2] = nfold
+    return vol / 6.0, 0.5 * area
+
+
+@njit(cache=True)
+def remove_volume_flux(x, tri, v, a, out):
+    """out = v - delta a/|a| with a (N, 3) (scratch, filled) the nodal area vectors and
+    delta = sum_i a_i . v_i / sum_i |a_i|, so that sum_i a_i . out_i = 0."""
+    n = x.shape[0]
+    for i in range(n):
+        a[i, 0] = 0.0
+        a[i, 1] = 0.0
+        a[i, 2] = 0.0
+    for t in range(tri.shape[0]):
+        i0 = tri[t, 0]
+        i1 = tri[t, 1]
+        i2 = tri[t, 2]
+        ux = x[i1, 0] - x[i0, 0]
+        uy = x[i1, 1] - x[i0, 1]
+        uz = x[i1, 2] - x[i0, 2]
+        wx = x[i2, 0] - x[i0, 0]
+        wy = x[i2, 1] - x[i0, 1]
+        wz = x[i2, 2] - x[i0, 2]
+        cx = (uy * wz - uz * wy) / 6.0
+        cy = (uz * wx - ux * wz) / 6.0
+        cz = (ux * wy - uy * wx) / 6.0
+        for k in range(3):
+            j = tri[t, k]
+            a[j, 0] += cx
+            a[j, 1] += cy
+            a[j, 2] += cz
+    flux = 0.0
+    total = 0.0
+    for i in range(n):
+        flux += a[i, 0] * v[i, 0] + a[i, 1] * v[i, 1] + a[i, 2] * v[i, 2]
+        total += math.sqrt(a[i, 0] * a[i, 0] + a[i, 1] * a[i, 1] + a[i, 2] * a[i, 2])
+    delta = flux / total
+    for i in range(n):
+        s = delta / math.sqrt(a[i, 0] * a[i, 0] + a[i, 1] * a[i, 1] + a[i, 2] * a[i, 2])
+        out[i, 0] = v[i, 0] - s * a[i, 0]
+        out[i, 1] = v[i, 1] - s * a[i, 1]
+        out[i, 2] = v[i, 2] - s * a[i, 2]
+
+
+@njit(cache=True)
+def shortest_edge(x, edges):
+    """min over the edge list (E, 2) of |x_b - x_a|."""
+    best = np.inf
+    for e in range(edges.shape[0]):
+        a = edges[e, 0]
+        b = edges[e, 1]
+        dx = x[b, 0] - x[a, 0]
+        dy = x[b, 1] - x[a, 1]
+        dz = x[b, 2] - x[a, 2]
+        d = dx * dx + dy * dy + dz * dz
+        if d < best:
+            best = d
+    return math.sqrt(best)
