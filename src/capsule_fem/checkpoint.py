@@ -13,18 +13,29 @@ A checkpoint is a NumPy ``.npz`` archive (no pickles) holding
 
 ``os.replace`` is atomic on POSIX, so a reader (or a run killed by SIGKILL at any
 moment) sees either the previous complete checkpoint or the new one, never a torn file.
+A write that fails (full disk, I/O error) removes its temporary file and re-raises the
+``OSError``; the previous checkpoint is untouched.  A run killed during a write leaves
+a stale ``.NAME.tmp-PID`` beside it, which :func:`remove_stale_temporaries` deletes.
+
+Test hook: when the environment variable ``CAPSULE_FEM_CHECKPOINT_PAUSE_S`` holds a
+number of seconds, :func:`save_checkpoint` sleeps that long between writing the
+temporary file and renaming it, so a crash-safety test can kill a run in that window.
+It is read on every call and has no effect when unset.
 """
 from __future__ import annotations
 
 import json
 import os
+import time
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["save_checkpoint", "load_checkpoint", "CheckpointError", "FORMAT_VERSION"]
+__all__ = ["save_checkpoint", "load_checkpoint", "CheckpointError", "FORMAT_VERSION",
+           "remove_stale_temporaries", "PAUSE_ENV"]
 
 FORMAT_VERSION = 1
+PAUSE_ENV = "CAPSULE_FEM_CHECKPOINT_PAUSE_S"
 
 
 class CheckpointError(ValueError):
@@ -60,11 +71,24 @@ def save_checkpoint(path, *, state, t, dt, step, scene_toml, history=None, event
         if a is not None:
             arrays[f"array_{name}"] = np.asarray(a, dtype=np.float64)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as fh:
-        np.savez(fh, **arrays)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+            fh.flush()
+            os.fsync(fh.fileno())
+        pause = os.environ.get(PAUSE_ENV)
+        if pause:
+            time.sleep(float(pause))
+        os.replace(tmp, path)
+    except BaseException as exc:
+        # full disk, I/O error, interrupt: no partial file left, the old checkpoint stays
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        if isinstance(exc, OSError) and exc.filename is None:
+            exc.filename = str(path)  # name the checkpoint in the error message
+        raise
     try:  # make the rename itself durable
         dfd = os.open(path.parent, os.O_RDONLY)
         try:
@@ -74,6 +98,19 @@ def save_checkpoint(path, *, state, t, dt, step, scene_toml, history=None, event
     except OSError:  # pragma: no cover - some file systems refuse fsync on directories
         pass
     return path
+
+
+def remove_stale_temporaries(directory) -> list[Path]:
+    """Delete the ``.*.npz.tmp-PID`` files a killed writer left in ``directory``
+    (call only while holding the run directory's lock); returns what was removed."""
+    out = []
+    for p in Path(directory).glob(".*.npz.tmp-*"):
+        try:
+            p.unlink()
+            out.append(p)
+        except OSError:  # pragma: no cover - vanished or unremovable: harmless
+            pass
+    return out
 
 
 def load_checkpoint(path) -> dict:

@@ -4,7 +4,9 @@
                     [--initial-state-from RUN_DIR]
 
 Exit codes: 0 success; 2 bad input (scene, mesh, override, output directory),
-with a one-line message on stderr and nothing written; 3 numerical instability
+with a one-line message on stderr and nothing written -- also for an output
+directory in use by another run, and for a failed write during the run (full disk,
+read-only directory: the files on disk are complete, resume with --resume); 3 numerical instability
 (the last good state is in DIR/last_good.npz); 130 interrupted (Ctrl-C).
 
 Subcommands are registered in :data:`COMMANDS`, one ``add_<name>(subparsers)``
@@ -42,6 +44,9 @@ def _cmd_run(args) -> int:
         return EXIT_BAD_INPUT
     try:
         job.execute()
+    except RunError as exc:  # a failed write (full disk, read-only directory) or a locked directory
+        print(f"capsule-fem run: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except InstabilityError as exc:
         print(f"capsule-fem run: {exc} (last good state saved in {job.out / 'last_good.npz'})",
               file=sys.stderr)

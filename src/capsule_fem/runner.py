@@ -9,6 +9,7 @@ Output directory layout (``DIR`` = ``output.dir`` or ``--out``)::
     DIR/checkpoint.npz      every ``checkpoint_every`` and at the end (atomic)
     DIR/last_good.npz       only after an InstabilityError: the last good state
     DIR/summary.json        at the end
+    DIR/.lock               advisory lock of the run using DIR (holds its pid; see below)
 
 Diagnostics rows hold the datasets of issue 4 item 4 (see ``capsule_fem.io``) plus
 ``volume_drift_rate`` = (V/V0 - 1)/t; ``dt`` is the adaptive step at the recorded
@@ -27,7 +28,20 @@ evaluation, exactly what the next step of an uninterrupted run starts from, and
 A run killed at any moment loses at most the work since the last checkpoint:
 checkpoints are replaced atomically, and HDF5 records are flushed one at a time;
 on ``--resume`` the diagnostics and VTK series are cut back to the checkpoint's
-time before the run continues, so no time appears twice.
+time before the run continues, so no time appears twice.  A run killed before its
+first checkpoint (``DIR/scene.toml`` written, no ``checkpoint.npz``) is started again
+from t = 0 by ``--resume`` (the scene must match ``DIR/scene.toml``).
+
+One run per directory: a run holds an advisory lock (``fcntl.flock`` on
+``DIR/.lock``, which records its pid) from its set-up checks to its end; the
+operating system drops it when the process dies, SIGKILL included.  A second run
+(fresh, ``--resume`` or ``--force``) pointed at a locked directory raises
+:class:`RunError` "DIR is in use by another run (pid N)" before touching anything.
+
+A failed write (full disk, read-only or vanished directory: any ``OSError`` while
+the run writes its outputs) raises :class:`RunError` naming the path and the
+cause; checkpoints and JSON files are replaced atomically, so what is on disk is
+the previous complete version, and ``--resume`` continues from the last checkpoint.
 
 Progress: on a terminal (stdout a TTY) a tqdm bar with simulated time, steps/s and
 ETA; otherwise one log line every ``output.log_every_s`` wall seconds; nothing
@@ -35,7 +49,10 @@ with ``quiet``.
 """
 from __future__ import annotations
 
+import errno
+import fcntl
 import math
+import os
 import shutil
 import sys
 import time
@@ -44,13 +61,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from .checkpoint import CheckpointError, load_checkpoint, remove_stale_temporaries, save_checkpoint
 from .dynamics import Guards, InstabilityError, adaptive_dt, land_on_event, make_integrator
 from .geometry import enclosed_volume, surface_area
 from .model import Model, build_model
 from .scene import Scene, SceneError, scene_from_toml, scene_to_dict, scene_to_toml
 
-__all__ = ["run", "RunError", "Run", "summarise", "RUN_FILES"]
+__all__ = ["run", "RunError", "Run", "summarise", "RUN_FILES", "LOCK_FILE"]
+
+LOCK_FILE = ".lock"  # advisory lock of the run using DIR (fcntl.flock), holds its pid
 
 RUN_FILES = ("scene.toml", "diagnostics.h5", "checkpoint.npz", "last_good.npz", "summary.json", "vtk")
 # keys that may differ between a checkpoint's scene and the scene given to --resume
@@ -207,21 +226,73 @@ class Run:
         self.stream = stream or sys.stdout
         self.on_record = on_record
         self._checkpoint = None
+        self._lock_fd = None
+        self.restarted = False  # --resume found no checkpoint yet and starts from t = 0
         self.initial_state_from = None if initial_state_from is None else Path(initial_state_from)
         self._initial_state = None
-        self._prepare()  # every check before anything is written
-        self.model = model or build_model(scene)
-        if self._initial_state is not None:
-            want = self.model.initial_state().shape
-            if self._initial_state.shape != want:
-                raise RunError(f"initial state from {self.initial_state_from}: shape "
-                               f"{self._initial_state.shape}, but this scene's mesh needs {want}")
+        try:
+            self._prepare()  # every check before anything is written
+            self.model = model or build_model(scene)
+            if self._initial_state is not None:
+                want = self.model.initial_state().shape
+                if self._initial_state.shape != want:
+                    raise RunError(f"initial state from {self.initial_state_from}: shape "
+                                   f"{self._initial_state.shape}, but this scene's mesh needs {want}")
+        except BaseException:
+            self._release_lock()
+            raise
+
+    # ------------------------------------------------------------ directory lock
+    def _acquire_lock(self, create: bool) -> None:
+        """Take DIR/.lock (non-blocking); RunError naming the holder's pid if taken.
+        ``create=False`` only checks an existing lock file (nothing is written)."""
+        if self._lock_fd is not None:
+            return
+        path = self.out / LOCK_FILE
+        try:
+            fd = os.open(path, os.O_RDWR | (os.O_CREAT if create else 0), 0o644)
+        except FileNotFoundError:
+            if create:
+                raise
+            return  # no lock file: no run has used this directory
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                os.close(fd)
+                raise
+            try:
+                pid = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
+            finally:
+                os.close(fd)
+            raise RunError(f"{self.out} is in use by another run (pid {pid})") from None
+        self._lock_fd = fd
+
+    def _write_lock_pid(self) -> None:
+        os.ftruncate(self._lock_fd, 0)
+        os.pwrite(self._lock_fd, f"{os.getpid()}\n".encode(), 0)
+
+    def _release_lock(self) -> None:
+        if self._lock_fd is not None:
+            try:
+                os.close(self._lock_fd)  # closing the descriptor drops the flock
+            finally:
+                self._lock_fd = None
+
+    def __del__(self):
+        try:
+            self._release_lock()
+        except Exception:
+            pass
 
     # ------------------------------------------------------------ set-up checks
     def _prepare(self):
         out = self.out
         if out.exists() and not out.is_dir():
             raise RunError(f"--out {out}: exists and is not a directory")
+        if out.is_dir():
+            # first: a run in progress here must not be touched, whatever the options
+            self._acquire_lock(create=False)
         if self.initial_state_from is not None:
             if self.resume:
                 raise RunError("--resume and an initial state from another run exclude each other")
@@ -234,7 +305,8 @@ class Run:
         if self.resume:
             ck = out / "checkpoint.npz"
             if not ck.is_file():
-                raise RunError(f"--resume: {ck} not found; nothing to resume (run without --resume)")
+                self._restart_before_first_checkpoint(ck)
+                return
             self._checkpoint = load_checkpoint(ck)
             try:
                 old = scene_from_toml(self._checkpoint["scene_toml"], source=str(ck))
@@ -251,13 +323,48 @@ class Run:
                 raise RunError(f"{out} already holds a run ({', '.join(present)}); pass --resume to "
                                "continue it, --force to start it again, or choose another --out")
 
+    def _restart_before_first_checkpoint(self, ck: Path) -> None:
+        """--resume without a checkpoint: a run killed before its first checkpoint
+        (DIR/scene.toml present, no summary) starts again from t = 0; else RunError."""
+        started = self.out / "scene.toml"
+        if not started.is_file() or (self.out / "summary.json").exists():
+            raise RunError(f"--resume: {ck} not found; nothing to resume (run without --resume)")
+        try:
+            old = scene_from_toml(started.read_text(), source=str(started))
+        except (SceneError, UnicodeDecodeError, OSError) as exc:
+            raise RunError(f"--resume: {ck} not found and {started} is unreadable ({exc}); "
+                           "start again with --force") from None
+        diff = _scene_differences(self.scene, old)
+        if diff:
+            raise RunError(f"--resume: {ck} not found, and the scene differs from {started} in "
+                           + "; ".join(diff) + "; start again with --force or choose another --out")
+        self.resume, self.force, self.restarted = False, True, True
+
     # --------------------------------------------------------------- main loop
     def execute(self) -> dict:
+        """Run to ``time.t_end``; returns the summary.  Raises RunError for a failed
+        write (OSError: full disk, read-only directory) or a directory in use."""
+        try:
+            return self._execute()
+        except OSError as exc:
+            where = exc.filename or self.out
+            why = exc.strerror or str(exc) or type(exc).__name__
+            raise RunError(f"cannot write the output in {self.out} ({where}: {why}); files already "
+                           "written are complete (checkpoints are replaced atomically); free space "
+                           "or fix the directory, then --resume") from None
+        finally:
+            self._release_lock()
+
+    def _execute(self) -> dict:
         from .io import DiagnosticsFile, VTKSeries, write_json_atomic
 
         sc, model = self.scene, self.model
         out = self.out
         tri = model.triangles
+        out.mkdir(parents=True, exist_ok=True)
+        self._acquire_lock(create=True)
+        self._write_lock_pid()
+        _remove_stale_temporaries(out)  # left by a writer killed mid-write; we hold the lock
         if not self.resume and self.force and out.is_dir():
             for n in RUN_FILES:
                 p = out / n
@@ -265,9 +372,14 @@ class Run:
                     shutil.rmtree(p)
                 elif p.exists():
                     p.unlink()
-        out.mkdir(parents=True, exist_ok=True)
         scene_toml = scene_to_toml(sc)
-        (out / "scene.toml").write_text(scene_toml)
+        tmp = out / f".scene.toml.tmp-{os.getpid()}"
+        try:
+            tmp.write_text(scene_toml)
+            os.replace(tmp, out / "scene.toml")  # atomic: never a torn scene.toml
+        finally:
+            if tmp.exists():
+                tmp.unlink()
 
         x0 = model.reference.points
         self.V0 = enclosed_volume(x0, tri)
@@ -312,7 +424,9 @@ class Run:
 
         progress = _Progress(sc.time.t_end, t, self.quiet, sc.output.log_every_s, self.stream)
         if not self.quiet:
-            progress.log(("resuming " if self.resume else "starting ") + f"{out} at t = {t:g}")
+            progress.log(("resuming " if self.resume else
+                          "no checkpoint yet, starting again " if self.restarted else "starting ")
+                         + f"{out} at t = {t:g}")
             progress.log(model.describe(sc.time.scheme, model.measure_velocity_cost()))
         wall0 = time.perf_counter()
         self.t, self.step, self.dt = t, step, dt
@@ -474,6 +588,22 @@ class Run:
                   cell_data={"tension_1": pt[:, 0], "tension_2": pt[:, 1]})
         mk = np.array(model.markers(state))
         mvtk.write(t, mk, None, point_data={"marker_id": np.arange(len(mk), dtype=float)})
+
+
+# temporary names of the atomic writers (checkpoint, scene.toml, io's HDF5 rebuild,
+# JSON, VTK frames and collections): a leftover is from a writer that was killed
+_STALE = (".*.npz.tmp-*", ".scene.toml.tmp-*", ".diagnostics.h5.tmp*", ".summary.json.*",
+          "vtk/.tmp_*.vtp", "vtk/.*.pvd.tmp*")
+
+
+def _remove_stale_temporaries(out: Path) -> None:
+    remove_stale_temporaries(out)
+    for pattern in _STALE[1:]:
+        for p in out.glob(pattern):
+            try:
+                p.unlink()
+            except OSError:  # pragma: no cover - vanished or a directory: harmless
+                pass
 
 
 def summarise(out, scene: Scene, steps: int, wall_s: float, V0: float, evaluations: int = 0) -> dict:

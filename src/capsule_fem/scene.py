@@ -46,6 +46,16 @@ The documented contract (issue 4) and the extras (marked +)::
 A mesh file named in ``capsule.shape`` is resolved relative to the scene file's
 directory and checked with :func:`capsule_fem.geometry.load_mesh` during
 validation; the resolved scene stores its absolute path.
+
+Upper bounds (issue 9, bad input): values far outside anything the model can run
+are refused rather than left to fail hours later -- aspect_ratio <= 20,
+capillary_number <= 1e3, viscosity_ratio <= 1e4, skalak_C <= 1e4,
+bending_modulus <= 1e3, |spontaneous_curvature| <= 1e3, mesh_regularization <= 1e3,
+t_end <= 1e6, dt_factor and bending_dt_factor <= 1e3, and at most 1e7 diagnostics
+records, 1e5 VTK frames and 1e6 checkpoints per run (t_end / *_every).  Angles are
+in degrees and must lie in [-360, 360]: radians cannot be told from small angles in
+degrees, so they are not guessed at; a key ``*_rad`` is refused with a pointer to
+its ``*_deg`` spelling.  Every message is one line.
 """
 from __future__ import annotations
 
@@ -88,12 +98,29 @@ def _finite(v: float, what: str) -> float:
     return v
 
 
+def _e(x: float) -> str:
+    """1000.0 -> "1e3" (the spelling of the bounds in the docs and messages)."""
+    m, e = f"{x:.0e}".split("e")
+    return f"{m}e{int(e)}"
+
+
+def _at_most(v: float, hi: float, what: str) -> float:
+    if v > hi:
+        raise ValueError(f"must be {what}, got {v:g} (larger than {_e(hi)})")
+    return v
+
+
+# records per run above which a scene is refused (output intervals far too small)
+MAX_RECORDS = {"diagnostics_every": 1e7, "vtk_every": 1e5, "checkpoint_every": 1e6}
+
+
 class CapsuleSection(_Section):
     shape: str = Field("prolate", description='"sphere" | "prolate" | "oblate" | path to a mesh file')
-    aspect_ratio: float = Field(2.0, description="a finite number >= 1")
+    aspect_ratio: float = Field(2.0, description="a finite number in [1, 20]")
     mesh_level: int = Field(2, description="an integer 0..5")
-    orientation_deg: list[float] = Field([90.0, 5.0], description="[phi0, theta0] in degrees")
-    mesh_regularization: float = Field(1.0, description="a finite number >= 0")
+    orientation_deg: list[float] = Field([90.0, 5.0],
+                                         description="[phi0, theta0] in degrees, each in [-360, 360]")
+    mesh_regularization: float = Field(1.0, description="a finite number in [0, 1e3]")
 
     @field_validator("shape")
     @classmethod
@@ -120,7 +147,7 @@ class CapsuleSection(_Section):
         _finite(v, "aspect ratio >= 1")
         if v < 1.0:
             raise ValueError(f"must be >= 1 (major / minor semi-axis), got {v}")
-        return v
+        return _at_most(v, 20.0, "<= 20 (the mapped icosphere mesh degenerates beyond)")
 
     @field_validator("mesh_level")
     @classmethod
@@ -136,6 +163,8 @@ class CapsuleSection(_Section):
             raise ValueError(f"must be two angles [phi0, theta0] in degrees, got {len(v)} values")
         for a in v:
             _finite(a, "[phi0, theta0] in degrees")
+            if abs(a) > 360.0:
+                raise ValueError(f"angles are in degrees and must lie in [-360, 360], got {a:g}")
         return v
 
     @field_validator("mesh_regularization")
@@ -144,14 +173,15 @@ class CapsuleSection(_Section):
         _finite(v, ">= 0")
         if v < 0:
             raise ValueError(f"must be >= 0, got {v}")
-        return v
+        return _at_most(v, 1e3, "in [0, 1e3]")
 
 
 class MembraneSection(_Section):
     law: Literal["skalak", "neo-hookean", "tension"] = "skalak"
-    skalak_C: float = Field(10.0, description="a finite number > 0")
-    bending_modulus: float = Field(0.02, description="a finite number >= 0")
-    spontaneous_curvature: Union[Literal["rest"], float] = Field("rest", description='"rest" or a number')
+    skalak_C: float = Field(10.0, description="a finite number in (0, 1e4]")
+    bending_modulus: float = Field(0.02, description="a finite number in [0, 1e3]")
+    spontaneous_curvature: Union[Literal["rest"], float] = Field(
+        "rest", description='"rest" or a number in [-1e3, 1e3]')
 
     @field_validator("skalak_C")
     @classmethod
@@ -159,7 +189,7 @@ class MembraneSection(_Section):
         _finite(v, "> 0")
         if v <= 0:
             raise ValueError(f"must be > 0, got {v}")
-        return v
+        return _at_most(v, 1e4, "in (0, 1e4]")
 
     @field_validator("bending_modulus")
     @classmethod
@@ -167,35 +197,38 @@ class MembraneSection(_Section):
         _finite(v, ">= 0")
         if v < 0:
             raise ValueError(f"must be >= 0 (0 switches bending off), got {v}")
-        return v
+        return _at_most(v, 1e3, "in [0, 1e3]")
 
     @field_validator("spontaneous_curvature")
     @classmethod
     def _c0(cls, v):
         if isinstance(v, float):
             _finite(v, '"rest" or a number')
+            if abs(v) > 1e3:
+                raise ValueError(f'must be "rest" or a number in [-1e3, 1e3], got {v:g}')
         return v
 
 
 class FlowSection(_Section):
     kind: Literal["simple-shear", "planar-extension"] = "simple-shear"
-    capillary_number: float = Field(0.2, description="a finite number > 0")
-    viscosity_ratio: float = Field(1.0, description="a finite number > 0")
+    capillary_number: float = Field(0.2, description="a finite number in (0, 1e3]")
+    viscosity_ratio: float = Field(1.0, description="a finite number in (0, 1e4]")
 
     @field_validator("capillary_number", "viscosity_ratio")
     @classmethod
-    def _pos(cls, v: float) -> float:
+    def _pos(cls, v: float, info: ValidationInfo) -> float:
         _finite(v, "> 0")
         if v <= 0:
             raise ValueError(f"must be > 0, got {v}")
-        return v
+        hi = 1e3 if info.field_name == "capillary_number" else 1e4
+        return _at_most(v, hi, f"in (0, {_e(hi)}]")
 
 
 class TimeSection(_Section):
-    t_end: float = Field(200.0, description="a finite number > 0")
-    dt_factor: float = Field(0.02, description="a finite number > 0")
+    t_end: float = Field(200.0, description="a finite number in (0, 1e6]")
+    dt_factor: float = Field(0.02, description="a finite number in (0, 1e3]")
     scheme: Literal["ab2", "rk2"] = "ab2"
-    bending_dt_factor: float = Field(0.2, description="a finite number > 0")
+    bending_dt_factor: float = Field(0.2, description="a finite number in (0, 1e3]")
     max_dt: float = Field(0.0, description="a finite number >= 0 (0 = no cap)")
     volume_correction: bool = False
     max_volume_change: float = Field(0.1, description="a finite number > 0")
@@ -205,11 +238,12 @@ class TimeSection(_Section):
     @field_validator("t_end", "dt_factor", "bending_dt_factor", "max_volume_change",
                      "max_area_change", "max_energy")
     @classmethod
-    def _pos(cls, v: float) -> float:
+    def _pos(cls, v: float, info: ValidationInfo) -> float:
         _finite(v, "> 0")
         if v <= 0:
             raise ValueError(f"must be > 0, got {v}")
-        return v
+        hi = {"t_end": 1e6, "dt_factor": 1e3, "bending_dt_factor": 1e3}.get(info.field_name)
+        return v if hi is None else _at_most(v, hi, f"in (0, {_e(hi)}]")
 
     @field_validator("max_dt")
     @classmethod
@@ -221,7 +255,7 @@ class TimeSection(_Section):
 
 
 class OutputSection(_Section):
-    dir: str = "runs/example"
+    dir: str = Field("runs/example", description="a non-empty directory path (string)")
     diagnostics_every: float = Field(0.05, description="a finite number > 0")
     vtk_every: float = Field(1.0, description="a finite number >= 0 (0 = no VTK)")
     checkpoint_every: float = Field(10.0, description="a finite number >= 0 (0 = only at the end)")
@@ -288,6 +322,22 @@ def _allowed(section: str, key: str) -> str:
     return getattr(ann, "__name__", str(ann))
 
 
+def _short(v, n: int = 60) -> str:
+    """repr of an offending value, cut to ``n`` characters (a 400-digit integer...)."""
+    r = repr(v).replace("\n", " ")
+    return r if len(r) <= n else r[: n - 3] + "..."
+
+
+def _check_record_counts(scene: "Scene", source: str) -> None:
+    t_end = scene.time.t_end
+    for key, most in MAX_RECORDS.items():
+        every = getattr(scene.output, key)
+        if every > 0 and t_end / every > most:
+            raise SceneError(f"{source}: output.{key}: {every:g} gives {t_end / every:.3g} outputs over "
+                             f"time.t_end = {t_end:g}; allowed: at most {_e(most)} per run, i.e. "
+                             f"output.{key} >= {t_end / most:.3g}")
+
+
 def _format_errors(exc: ValidationError, source: str) -> str:
     lines = []
     for err in exc.errors():
@@ -302,8 +352,12 @@ def _format_errors(exc: ValidationError, source: str) -> str:
                 lines.append(f"{source}: unknown section [{key}]; allowed sections: {allowed}")
             else:
                 sec = loc[0]
-                allowed = ", ".join(_SECTIONS[sec].model_fields) if sec in _SECTIONS else ""
-                lines.append(f"{source}: unknown key {key}; allowed keys in [{sec}]: {allowed}")
+                fields = _SECTIONS[sec].model_fields if sec in _SECTIONS else {}
+                allowed = ", ".join(fields)
+                hint = ""
+                if loc[1].endswith("_rad") and loc[1][:-4] + "_deg" in fields:
+                    hint = f" (angles are in degrees: use {sec}.{loc[1][:-4]}_deg)"
+                lines.append(f"{source}: unknown key {key}{hint}; allowed keys in [{sec}]: {allowed}")
             continue
         if len(loc) == 1 and loc[0] in _SECTIONS:
             lines.append(f"{source}: [{key}] must be a table of keys, got {err.get('input')!r}")
@@ -316,7 +370,7 @@ def _format_errors(exc: ValidationError, source: str) -> str:
         text = f"{source}: {key}: {msg}"
         if ("got" not in msg and got is not None and not isinstance(got, dict)
                 and repr(got) not in msg):
-            text += f" (got {got!r})"
+            text += f" (got {_short(got)})"
         if allowed and allowed not in text:
             text += f"; allowed: {allowed}"
         lines.append(text)
@@ -327,7 +381,8 @@ def _format_errors(exc: ValidationError, source: str) -> str:
         if k not in seen:
             seen.add(k)
             out.append(ln)
-    return "; ".join(out)
+    # one line even when a key or value holds a line break (keys are free text in TOML)
+    return "; ".join(out).replace("\r", "\\r").replace("\n", "\\n")
 
 
 def _parse_value(text: str) -> Any:
@@ -365,9 +420,11 @@ def parse_scene(data: dict, source: str = "scene", base_dir: str | Path = ".") -
     if not isinstance(data, dict):
         raise SceneError(f"{source}: a scene must be a table of sections")
     try:
-        return Scene.model_validate(data, context={"base_dir": str(base_dir)})
+        scene = Scene.model_validate(data, context={"base_dir": str(base_dir)})
     except ValidationError as exc:
         raise SceneError(_format_errors(exc, source)) from None
+    _check_record_counts(scene, source)
+    return scene
 
 
 def load_scene(path, overrides=None) -> Scene:

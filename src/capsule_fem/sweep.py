@@ -193,7 +193,8 @@ def _format_validation(exc: ValidationError, source: str) -> str:
         if allowed and allowed not in text:
             text += f"; allowed: {allowed}"
         out.append(text)
-    return "; ".join(out)
+    # one line even when a key or value holds a line break (keys are free text in TOML)
+    return "; ".join(out).replace("\r", "\\r").replace("\n", "\\n")
 
 
 # --------------------------------------------------------------------------- keys
