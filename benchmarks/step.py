@@ -1,9 +1,9 @@
 """Time per full time step of the runner's loop, split into its parts, against the N^2 floor.
 
-Run:  NUMBA_NUM_THREADS=2 .venv/bin/python benchmarks/step.py [--quick] [--levels=2,3,4] [--threads=2,1] [--proposed]
+Run:  NUMBA_NUM_THREADS=2 .venv/bin/python benchmarks/step.py [--quick] [--levels=2,3,4] [--threads=2,1]
 
-``--proposed`` measures the step with the bookkeeping replacements of benchmarks/_proposed.py
-(Numba guards, volume-flux removal, shortest edge) patched in.
+(``--proposed`` is accepted and ignored: the Numba bookkeeping kernels it used to patch in
+(guards, volume-flux removal, shortest edge) are now the default.)
 
 Scene: examples/prolate_shear.toml (AR 2 prolate Skalak C = 10, kB = 0.02, Ca = 0.2,
 volume correction on), mesh levels 2 / 3 / 4 (162 / 642 / 2562 nodes), lambda = 1 and 5.
@@ -225,11 +225,8 @@ def main(argv):
     import numba
     quick = "--quick" in argv
     if "--proposed" in argv:
-        sys.path.insert(0, str(Path(__file__).resolve().parent))
-        import _proposed
-        _proposed.apply()
-        print("--proposed: Guards.check, remove_volume_flux, Model.shortest_edge replaced by the "
-              "Numba kernels of capsule_fem._step_kernels (benchmarks/_proposed.py)")
+        print("--proposed: no longer needed; the Numba bookkeeping kernels of "
+              "capsule_fem._step_kernels are now what Guards.check and Model use")
     levels = (2, 3, 4)
     for a in argv:
         if a.startswith("--levels"):

@@ -54,22 +54,20 @@ def test_guard_scan_volume_area_and_flags():
     assert res[0] == sk.NON_FINITE
 
 
-def test_proposed_guards_check_matches_guards():
-    import sys
-    from pathlib import Path
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    import _proposed
+def test_guards_check_matches_numpy_reference():
+    # Guards.check (Numba guard_scan) against Guards.check_reference (numpy): same totals
+    # to round-off (different summation order: 1e-12) and the same first error message.
     m, x = _mesh()
     V0, A0 = enclosed_volume(m.points, m.triangles), surface_area(m.points, m.triangles)
     g1, g2 = Guards(m.triangles, V0, A0), Guards(m.triangles, V0, A0)
-    r1 = g1.check(x, m.points, 0.0)
-    r2 = _proposed.guards_check(g2, x, m.points, 0.0)
+    r1 = g1.check_reference(x, m.points, 0.0)
+    r2 = g2.check(x, m.points, 0.0)
     assert r2["volume"] == pytest.approx(r1["volume"], rel=1e-12)
     assert r2["area"] == pytest.approx(r1["area"], rel=1e-12)
     y = x.copy()
     y[0] = -0.5 * x[0]  # through the centre: its triangles turn inside out
     msgs = []
-    for g, f in ((g1, Guards.check), (g2, _proposed.guards_check)):
+    for g, f in ((g1, Guards.check_reference), (g2, Guards.check)):
         with pytest.raises(InstabilityError) as exc:
             f(g, y, x, 0.1)
         msgs.append(str(exc.value))

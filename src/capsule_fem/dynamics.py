@@ -60,6 +60,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.sparse import csr_matrix
+from . import _step_kernels as _sk
 
 
 __all__ = ["InstabilityError", "Integrator", "AB2", "RK2", "make_integrator", "ab2_coefficients",
@@ -238,6 +239,7 @@ class Guards:
         self._inc = csr_matrix((np.ones(3 * m), (tri.T.reshape(-1), np.tile(np.arange(m), 3))),
                                shape=(n, m))
         self._prev = None  # (x, unit normals) of the last accepted check
+        self._nbuf = None  # work arrays of the Numba path, allocated on first use
 
     def _fail(self, cause, t, hint=""):
         raise InstabilityError(cause, t, 0.5 * self.dt_factor, hint)
@@ -251,7 +253,52 @@ class Guards:
 
     def check(self, x_new: np.ndarray, x_old: np.ndarray, t: float) -> dict:
         """Raise :class:`InstabilityError` if ``x_new`` (nodes only) is bad; else
-        return {"volume": V, "area": A}."""
+        return {"volume": V, "area": A}.  One fused Numba pass
+        (:func:`capsule_fem._step_kernels.guard_scan`) on preallocated arrays; the checks,
+        their order and messages are those of :meth:`check_reference`."""
+        x = np.ascontiguousarray(x_new, dtype=np.float64)
+        if self._nbuf is None:
+            m = self.triangles.shape[0]
+            self._nbuf = (np.empty((m, 3)), np.empty((m, 3)))
+            self._vn = np.empty((x.shape[0], 3))
+            self._res = np.zeros(4, np.int64)
+        if self._prev is not None and self._prev[0] is x_old:
+            n_old = self._prev[1]
+        else:
+            _, c_old, a_old = self._normals(np.asarray(x_old, dtype=np.float64))
+            n_old = np.ascontiguousarray(c_old / a_old[:, None])
+        # alternate the two normal buffers: n_old may be the one filled last step
+        n_new = self._nbuf[1] if n_old is self._nbuf[0] else self._nbuf[0]
+        vol, area = _sk.guard_scan(x, self.triangles, n_old, True, n_new, self._vn, self._res)
+        code, idx, count = int(self._res[0]), int(self._res[1]), int(self._res[2])
+        if code == _sk.NON_FINITE:
+            self._fail("non-finite node positions (NaN or Inf)", t)
+        if code == _sk.DEGENERATE:
+            self._fail(f"degenerate (zero-area) triangle {idx}", t)
+        if code == _sk.FLIPPED:
+            self._fail(f"inverted triangle {idx} (normal flipped within one step; {count} in all)", t)
+        if code == _sk.FOLDED:
+            self._fail(f"inverted triangle {idx} (normal opposite to its vertices' normals; "
+                       f"{count} in all)", t)
+        return self._check_totals(float(vol), float(area), x_new, n_new, t)
+
+    def _check_totals(self, vol, area, x_new, n_new, t):
+        dv = vol / self.reference_volume - 1.0
+        if abs(dv) > self.max_volume_change:
+            self._fail(f"volume changed by {100 * dv:+.3g}% (bound {100 * self.max_volume_change:.3g}%, "
+                       "time.max_volume_change)", t,
+                       "(a slow drift rather than a blow-up is the discretisation's spurious flux: "
+                       "set time.volume_correction = true or refine capsule.mesh_level)")
+        da = area / self.reference_area - 1.0
+        if abs(da) > self.max_area_change:
+            self._fail(f"area changed by {100 * da:+.3g}% (bound {100 * self.max_area_change:.3g}%, "
+                       "time.max_area_change)", t)
+        self._prev = (x_new, n_new)
+        return {"volume": vol, "area": area}
+
+    def check_reference(self, x_new: np.ndarray, x_old: np.ndarray, t: float) -> dict:
+        """numpy version of :meth:`check` (same checks, order and messages): the oracle
+        the Numba path is tested against."""
         if not np.isfinite(x_new).all():
             self._fail("non-finite node positions (NaN or Inf)", t)
         x0, c, two_a = self._normals(x_new)
@@ -275,19 +322,7 @@ class Guards:
             self._fail(f"inverted triangle {folded[0]} (normal opposite to its vertices' normals; "
                        f"{folded.size} in all)", t)
         vol = float(np.einsum("ij,ij->", x0, c)) / 6.0
-        dv = vol / self.reference_volume - 1.0
-        if abs(dv) > self.max_volume_change:
-            self._fail(f"volume changed by {100 * dv:+.3g}% (bound {100 * self.max_volume_change:.3g}%, "
-                       "time.max_volume_change)", t,
-                       "(a slow drift rather than a blow-up is the discretisation's spurious flux: "
-                       "set time.volume_correction = true or refine capsule.mesh_level)")
-        area = 0.5 * float(two_a.sum())
-        da = area / self.reference_area - 1.0
-        if abs(da) > self.max_area_change:
-            self._fail(f"area changed by {100 * da:+.3g}% (bound {100 * self.max_area_change:.3g}%, "
-                       "time.max_area_change)", t)
-        self._prev = (x_new, n_new)
-        return {"volume": vol, "area": area}
+        return self._check_totals(vol, 0.5 * float(two_a.sum()), x_new, n_new, t)
 
     def check_energy(self, energy: float, t: float) -> None:
         """Runaway energy: membrane energy per reference area above ``max_energy`` (G units)."""

@@ -25,8 +25,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .geometry import SurfaceMesh, edges, icosphere, load_mesh, spheroid
+from . import _step_kernels as _sk
 from .kinematics import (incidence_operator, interpolate_on_surface, locate_on_surface,
-                         regularised_velocity, remove_volume_flux, umbrella_operator)
+                         regularised_velocity, umbrella_operator)
 
 __all__ = ["Model", "build_model", "rotation_to_axis", "reference_mesh"]
 
@@ -127,10 +128,15 @@ class Model:
         return state[self.marker_nodes]
 
     def shortest_edge(self, state) -> float:
-        x = state[: self.n_nodes]
-        e = self._edges
-        d = x[e[:, 1]] - x[e[:, 0]]
-        return float(np.sqrt(np.einsum("ij,ij->i", d, d).min()))
+        return float(_sk.shortest_edge(np.ascontiguousarray(state[: self.n_nodes]), self._edges))
+
+    def _remove_volume_flux(self, nodes, v):
+        # Numba form of kinematics.remove_volume_flux (tested equal in test_step_kernels)
+        x = np.ascontiguousarray(nodes, dtype=np.float64)
+        vv = np.ascontiguousarray(v, dtype=np.float64)
+        out = np.empty_like(vv)
+        _sk.remove_volume_flux(x, self.triangles, vv, np.empty_like(x), out)
+        return out
 
     # ------------------------------------------------------------- velocities
     def load_and_velocity(self, nodes, t: float = 0.0):
@@ -153,15 +159,15 @@ class Model:
         u = self.velocity(nodes, t)
         if not self.is_drop:
             if self.volume_correction:
-                u = remove_volume_flux(nodes, self.triangles, u, self._incidence)
+                u = self._remove_volume_flux(nodes, u)
             return u
         if self.volume_correction:
             # the markers must see the same correction as the surface they ride on
-            u = remove_volume_flux(nodes, self.triangles, u, self._incidence)
+            u = self._remove_volume_flux(nodes, u)
         w = regularised_velocity(nodes, self.triangles, u, self._umbrella, self.regularization,
                                  self._incidence)
         if self.volume_correction:  # the tangential term may carry a little flux too
-            w = remove_volume_flux(nodes, self.triangles, w, self._incidence)
+            w = self._remove_volume_flux(nodes, w)
         um = interpolate_on_surface(nodes, self.triangles, u, state[n:])
         return np.vstack([w, um])
 
