@@ -40,23 +40,14 @@ _T_PROCESS = time.perf_counter()
 
 import numpy as np  # noqa: E402
 
+import _timing  # noqa: E402  (benchmarks/_timing.py; this folder is on sys.path as a script)
+
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "examples" / "prolate_shear.toml"
 
 
 def per_call(fn, batch_time=0.02, batches=15):
-    """(min, median) over batches of the mean seconds per call (after one call)."""
-    fn()
-    t0 = time.perf_counter()
-    fn()
-    n = max(1, int(batch_time / max(time.perf_counter() - t0, 1e-7)))
-    ts = []
-    for _ in range(batches):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            fn()
-        ts.append((time.perf_counter() - t0) / n)
-    return min(ts), float(np.median(ts))
+    return _timing.per_call(fn, batch_time, batches)
 
 
 class Stepper:

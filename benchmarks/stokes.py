@@ -15,25 +15,14 @@ import time
 
 import numpy as np
 
+import _timing  # benchmarks/_timing.py (this folder is on sys.path when run as a script)
 from capsule_fem import _bim_kernels as bk
 from capsule_fem.geometry import icosphere
 from capsule_fem.stokes import StokesSolver
 
 
 def per_call(fn, batch_time=0.01, batches=15):
-    """(min, median) over batches of the mean seconds per call.  The machine is shared: the
-    minimum is the capability, the median shows the interference."""
-    fn()
-    t0 = time.perf_counter()
-    fn()
-    n = max(1, int(batch_time / max(time.perf_counter() - t0, 1e-7)))
-    ts = []
-    for _ in range(batches):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            fn()
-        ts.append((time.perf_counter() - t0) / n)
-    return min(ts), float(np.median(ts))
+    return _timing.per_call(fn, batch_time, batches)
 
 
 def load(x):

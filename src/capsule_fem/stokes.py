@@ -24,7 +24,7 @@ lambda in [0.01, 100]:
   undeflated discrete solution exactly (see StokesSolver._solve_second_kind).
 
 The deflated system is solved by GMRES (restarted, relative residual ``tol``) in one compiled
-call (``_bim_kernels.gmres_deflated``; ``gmres`` below is the same algorithm in Python), started
+call (``_bim_kernels.gmres_deflated``), started
 from the linear extrapolation of the previous two calls' solutions (about 2 iterations per time
 step instead of 6-7 from the last solution alone, benchmarks/step.py); up to ``dense_max_nodes`` the double-layer matrix is
 assembled once per call (a dense LU of the same operator was over 20x slower at 162 nodes,
@@ -133,58 +133,6 @@ def rigid_modes(points, weights):
     V = np.empty((3 * x.shape[0], 6))
     bk.rigid_modes(x, np.ascontiguousarray(weights, dtype=np.float64), V)
     return V
-
-
-def gmres(matvec, b, x0, tol=1e-8, restart=40, max_iterations=200):
-    """Restarted GMRES (modified Gram-Schmidt Arnoldi, Givens rotations).
-
-    Stops when ||b - A x|| <= tol ||b||.  Returns (x, matvecs used in Arnoldi steps)."""
-    bnorm = np.sqrt(_dot(b, b))
-    if bnorm == 0.0:
-        return np.zeros_like(b), 0
-    x = x0.copy()
-    total = 0
-    n = b.shape[0]
-    while True:
-        r = b - matvec(x)
-        beta = np.sqrt(_dot(r, r))
-        if beta <= tol * bnorm or total >= max_iterations:
-            return x, total
-        m = min(restart, max_iterations - total)
-        V = np.empty((m + 1, n))
-        H = np.zeros((m + 1, m))
-        cs = np.zeros(m)
-        sn = np.zeros(m)
-        g = np.zeros(m + 1)
-        g[0] = beta
-        V[0] = r / beta
-        k_done = 0
-        for k in range(m):
-            w = matvec(V[k])
-            total += 1
-            for j in range(k + 1):  # modified Gram-Schmidt
-                H[j, k] = _dot(V[j], w)
-                w -= H[j, k] * V[j]
-            h_sub = np.sqrt(_dot(w, w))
-            H[k + 1, k] = h_sub
-            if h_sub > 0.0:
-                V[k + 1] = w / h_sub
-            for j in range(k):  # apply the previous rotations to the new column
-                t = cs[j] * H[j, k] + sn[j] * H[j + 1, k]
-                H[j + 1, k] = -sn[j] * H[j, k] + cs[j] * H[j + 1, k]
-                H[j, k] = t
-            d = np.hypot(H[k, k], H[k + 1, k])
-            cs[k] = H[k, k] / d
-            sn[k] = H[k + 1, k] / d
-            H[k, k] = d
-            H[k + 1, k] = 0.0
-            g[k + 1] = -sn[k] * g[k]
-            g[k] = cs[k] * g[k]
-            k_done = k + 1
-            if abs(g[k + 1]) <= tol * bnorm or h_sub == 0.0:  # converged or happy breakdown
-                break
-        y = np.linalg.solve(np.triu(H[:k_done, :k_done]), g[:k_done])
-        x += np.einsum("ki,k->i", V[:k_done], y)
 
 
 class StokesSolver:
@@ -372,7 +320,7 @@ class StokesSolver:
 
         b = rhs.reshape(-1)
         w0 = self._initial_guess(b)
-        # GMRES in one compiled call (the Python loop of stokes.gmres cost more than the
+        # GMRES in one compiled call (a Python-level loop cost more than the
         # operator at 162 nodes: benchmarks/step.py)
         w = np.empty_like(b)
         its = int(bk.gmres_deflated(self.dense, mat, x, self._a, a, nv, wts, V, kap, b, w0,
