@@ -93,6 +93,7 @@ SCENES = [
     ("c0-word", "[membrane]\nspontaneous_curvature = 'flat'\n", ["membrane.spontaneous_curvature", '"rest"']),
     ("c0-nan", "[membrane]\nspontaneous_curvature = nan\n", ["membrane.spontaneous_curvature", "finite"]),
     ("c0-huge", "[membrane]\nspontaneous_curvature = -1e8\n", ["membrane.spontaneous_curvature", "[-1e3, 1e3]"]),
+    ("bending-force-word", "[membrane]\nbending_force = 'exact'\n", ["membrane.bending_force", "'balanced'"]),
     ("t-end-zero", "[time]\nt_end = 0\n", ["time.t_end", "> 0"]),
     ("t-end-inf", "[time]\nt_end = inf\n", ["time.t_end", "finite"]),
     ("t-end-huge", "[time]\nt_end = 1e300\n", ["time.t_end", "(0, 1e6]"]),
@@ -347,7 +348,7 @@ def test_bad_input_through_the_console_script(tmp_path, existing_run, case):
 
 # ------------------------------------------------------------------ hypothesis: scene parser
 KEYS = {"capsule": ["shape", "aspect_ratio", "mesh_level", "orientation_deg", "mesh_regularization", "x"],
-        "membrane": ["law", "skalak_C", "bending_modulus", "spontaneous_curvature", "y"],
+        "membrane": ["law", "skalak_C", "bending_modulus", "spontaneous_curvature", "bending_force", "y"],
         "flow": ["kind", "capillary_number", "viscosity_ratio"],
         "time": ["t_end", "dt_factor", "scheme", "bending_dt_factor", "max_dt", "volume_correction",
                  "max_volume_change", "max_area_change", "max_energy"],

@@ -13,6 +13,8 @@ from capsule_fem.geometry import icosphere, spheroid, spheroid_semi_axes
 from capsule_fem.laws import Skalak
 from capsule_fem.membrane import Membrane
 
+from _rigid import rigid_fit
+
 LEVELS = (2, 3, 4)
 
 
@@ -22,13 +24,14 @@ def observed_order(errors):
     return np.polyfit(np.log(h), np.log(np.asarray(errors)), 1)[0]
 
 
-def bending_only(mesh, kb, c0):
-    """Membrane whose nodal forces minus the kb = 0 membrane's are the bending forces."""
-    return Membrane(mesh, Skalak(10.0), kb, c0), Membrane(mesh, Skalak(10.0), 0.0)
+def bending_only(mesh, kb, c0, kind="pointwise"):
+    """Membrane whose nodal forces minus the kb = 0 membrane's are the bending forces
+    (default: the raw Meyer pointwise load, the operator these tests check)."""
+    return Membrane(mesh, Skalak(10.0), kb, c0, bending_force=kind), Membrane(mesh, Skalak(10.0), 0.0)
 
 
-def bending_forces(mesh, x, kb, c0):
-    with_b, without = bending_only(mesh, kb, c0)
+def bending_forces(mesh, x, kb, c0, kind="pointwise"):
+    with_b, without = bending_only(mesh, kb, c0, kind)
     return with_b.nodal_forces(x) - without.nodal_forces(x), with_b
 
 
@@ -286,3 +289,61 @@ def bending_forces_kind(mesh, kb, c0, kind):
 def test_bending_force_option_is_checked():
     with pytest.raises(ValueError):
         Membrane(icosphere(1), Skalak(), 1.0, 0.0, bending_force="exact")
+
+
+# ----------------------------------------------------------------------------
+# bending_force="balanced" (the default): the pointwise load minus its rigid-body part
+# ----------------------------------------------------------------------------
+def _deformed_prolate(level=2, seed=3):
+    m = spheroid(2.0, level)
+    rng = np.random.default_rng(seed)
+    x = m.points * np.array([1.1, 0.95, 1.0]) + 0.01 * rng.standard_normal(m.points.shape)
+    return m, x
+
+
+def test_default_bending_force_is_balanced():
+    m = spheroid(2.0, 1)
+    assert Membrane(m, Skalak(10.0), 0.2, "rest").bending.kind == 3
+
+
+@pytest.mark.parametrize("c0", [0.0, "rest"])
+def test_balanced_load_has_no_net_force_or_torque(c0):
+    m, x = _deformed_prolate()
+    Fp, _ = bending_forces(m, x, 0.2, c0, "pointwise")
+    Fb, _ = bending_forces(m, x, 0.2, c0, "balanced")
+    scale = np.abs(Fp).sum()
+    r = x - x.mean(axis=0)
+    # the raw pointwise load is NOT balanced (this is what the correction is for) ...
+    assert np.abs(Fp.sum(axis=0)).max() > 1e-6 * scale or np.abs(np.cross(r, Fp).sum(axis=0)).max() > 1e-6 * scale
+    # ... the balanced one is, to float64 round-off over N ~ 1e2 terms (1e-12 relative)
+    assert np.abs(Fb.sum(axis=0)).max() < 1e-12 * scale
+    assert np.abs(np.cross(r, Fb).sum(axis=0)).max() < 1e-12 * scale
+
+
+def test_balanced_differs_from_pointwise_by_a_rigid_distribution_only():
+    # Fp - Fb = F0 + Omega x r_i for one (F0, Omega): fit it by least squares and check the
+    # residual is round-off, i.e. the correction changes nothing but the net force/torque.
+    m, x = _deformed_prolate()
+    Fp, _ = bending_forces(m, x, 0.2, "rest", "pointwise")
+    Fb, _ = bending_forces(m, x, 0.2, "rest", "balanced")
+    d = Fp - Fb
+    *_, residual = rigid_fit(x, d)
+    assert np.abs(residual).max() < 1e-12 * np.abs(Fp).max()
+    # and that rigid part is small beside the load (seen ~1e-3 of max |F| here)
+    assert np.abs(d).max() < 0.05 * np.abs(Fp).max()
+
+
+def test_balanced_rest_shape_is_force_free_and_balanced_shear_unchanged():
+    m = spheroid(2.0, 2)
+    mem = Membrane(m, Skalak(10.0), 0.2, "rest", bending_force="balanced")
+    # rest shape: shear and bending loads vanish (round-off of the curvature operator)
+    assert np.abs(mem.nodal_forces(m.points)).max() < 1e-10
+    # kB = 0: the correction is not applied at all (no bending term), nothing to compare;
+    # with bending, removing the rigid part of an already balanced load (shear) is a no-op
+    _, x = _deformed_prolate()
+    shear_only = Membrane(m, Skalak(10.0), 0.0)
+    F = shear_only.nodal_forces(x)
+    G = F.copy()
+    from capsule_fem._membrane_kernels import remove_rigid_load
+    remove_rigid_load(np.ascontiguousarray(x), G)
+    assert np.abs(G - F).max() < 1e-12 * np.abs(F).max()

@@ -349,3 +349,19 @@ def test_cli_console_script_smoke(tmp_path):
     q = subprocess.run(cmd + ["run", str(scene), "--out", str(tmp_path / "q"), "--quiet",
                               "--set", "time.t_end=0.05"], capture_output=True, text=True, timeout=300)
     assert q.returncode == 0 and q.stdout == ""
+
+
+def test_a_non_finite_diagnostics_record_is_an_instability_not_an_output():
+    # issue 9 item 1: "No NaN ever reaches the outputs" -- the record is checked before it
+    # is appended; orientation angles may be NaN by design (round shapes have no long axis)
+    import numpy as np
+
+    from capsule_fem.dynamics import InstabilityError
+    from capsule_fem.runner import _check_record_finite
+
+    good = {"t": 1.0, "theta_deg": float("nan"), "phi_deg": float("nan"), "volume": 4.18,
+            "particle_stress": np.eye(3)}
+    _check_record_finite(good, 1.0)
+    bad = dict(good, particle_stress=np.array([[np.nan, 0, 0], [0, 1, 0], [0, 0, 1]]))
+    with pytest.raises(InstabilityError, match="particle_stress"):
+        _check_record_finite(bad, 1.0)

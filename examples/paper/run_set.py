@@ -10,8 +10,9 @@ SET is one of
     C    AR 2, kB 0.2,  lambda 5, Ca in {0.2, 0.65, 0.8, 1.0, 2.0}, alpha in {5, 30, 60, 85} (20 runs)
     L3   the starred cases (Ca 0.08 of A, Ca 0.65 of C) at mesh level 3 (642 nodes)   (6 runs)
     U    the uniqueness test: Ca 0.9, alpha 60 (lambda 5, kB 0.2) until settled, then
-         restarted at Ca = 1.0 from its last checkpoint (``--resume --set
-         flow.capillary_number=1.0``) until settled again
+         continued at Ca = 1.0 from its final state (``capsule-fem run ... --set
+         flow.capillary_number=1.0 --initial-state-from RUN_DIR``: a new run whose t
+         starts at 0; ``--resume`` refuses a changed Ca) until settled again
     all  everything above
 or a glob over the scene names in this folder (e.g. 'C_*Ca0.65*').
 
@@ -120,7 +121,7 @@ class Case:
             return 0.0
 
     def origin(self) -> float:
-        """Time from which t_min and t_max count: 0, or the restart time (uniqueness test)."""
+        """Time from which t_min and t_max count (0; kept for logs of older versions)."""
         return float(self.log().get("origin", 0.0))
 
     def command(self, t_end: float, resume: bool) -> list[str]:
@@ -130,8 +131,12 @@ class Case:
             cmd += ["--set", s]
         if resume:
             cmd.append("--resume")
-        elif self.out.exists():
-            cmd.append("--force")
+        else:
+            if self.restart_from is not None:
+                # the uniqueness test: a new run (t from 0, this Ca) from the settled state
+                cmd += ["--initial-state-from", str(self.restart_from)]
+            if self.out.exists():
+                cmd.append("--force")
         return cmd
 
     def analyze(self):
@@ -144,27 +149,11 @@ class Case:
         write_json_atomic(self.out / "analysis.json", a)
         return a, ""
 
-    def seed_restart(self):
-        """Uniqueness test: start from a copy of the settled source run (not its VTK)."""
-        from capsule_fem.io import write_json_atomic
-        if self.out.exists() or self.restart_from is None:
-            return
-        src = self.restart_from
-        if not (src / "checkpoint.npz").is_file():
-            raise RuntimeError(f"{src} has no checkpoint to restart from")
-        self.out.mkdir(parents=True)
-        for n in ("checkpoint.npz", "diagnostics.h5", "scene.toml", "summary.json"):
-            if (src / n).is_file():
-                shutil.copy2(src / n, self.out / n)
-        write_json_atomic(self.log_path, {"origin": self.reached(), "restart_from": str(src), "segments": []})
-
     def run(self) -> dict:
         o = self.opts
         status, note = "running", ""
-        if self.restart_from is not None:
-            if not (self.restart_from / "checkpoint.npz").is_file():
-                return row(self, None, "no source run", f"{self.restart_from} has no checkpoint")
-            self.seed_restart()
+        if self.restart_from is not None and not (self.restart_from / "checkpoint.npz").is_file():
+            return row(self, None, "no source run", f"{self.restart_from} has no checkpoint")
         origin = self.origin()
         a = self.analyze()[0] if (self.out / "diagnostics.h5").is_file() else None
         while True:
@@ -187,7 +176,7 @@ class Case:
                 status = "dry run"
                 break
             t0 = time.perf_counter()
-            proc = subprocess.run(cmd, capture_output=True, text=True)
+            proc = subprocess.run(cmd, capture_output=True, text=True, env=o.child_env)
             wall = time.perf_counter() - t0
             self._append_log({"from": t_now, "to": target, "wall_s": wall, "rc": proc.returncode,
                               "command": cmd, "stderr_tail": proc.stderr[-2000:]})
@@ -288,6 +277,12 @@ def parse_args(argv=None):
 
 def main(argv=None) -> int:
     opts = parse_args(argv)
+    # Cases running side by side get one Numba thread each unless the caller chose: two
+    # 2-thread kernels on 2 cores oversubscribe them and run many times slower.
+    opts.child_env = dict(os.environ)
+    if opts.jobs > 1:
+        for var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            opts.child_env.setdefault(var, "1")
     cases = discover()
     names = select(opts.sets, cases)
     chains = build_cases(names, cases, opts)

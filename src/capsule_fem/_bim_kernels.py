@@ -443,6 +443,24 @@ def _vdot(p, q):
     return s
 
 
+@njit(cache=True)
+def givens_column(H, cs, sn, g, k):
+    """GMRES least-squares update for Arnoldi column k: apply the previous Givens rotations
+    to H[:, k], make the new one that zeroes H[k+1, k], and rotate the residual vector g.
+    Shared by the compiled GMRES below and the Python one of the FMM path (_gmres.py)."""
+    for j in range(k):
+        t = cs[j] * H[j, k] + sn[j] * H[j + 1, k]
+        H[j + 1, k] = -sn[j] * H[j, k] + cs[j] * H[j + 1, k]
+        H[j, k] = t
+    d = np.hypot(H[k, k], H[k + 1, k])
+    cs[k] = H[k, k] / d
+    sn[k] = H[k + 1, k] / d
+    H[k, k] = d
+    H[k + 1, k] = 0.0
+    g[k + 1] = -sn[k] * g[k]
+    g[k] = cs[k] * g[k]
+
+
 @njit(cache=True, parallel=True, fastmath=True)
 def gmres_deflated(dense, mat, x, a3, a, nv, w, V, kappa, b, x0, tol, restart, max_iterations,
                    sol):
@@ -494,17 +512,7 @@ def gmres_deflated(dense, mat, x, a3, a, nv, w, V, kappa, b, x0, tol, restart, m
             if h_sub > 0.0:
                 for i in range(m3):
                     wk[i] /= h_sub
-            for j in range(k):  # the previous rotations on the new column
-                t = cs[j] * H[j, k] + sn[j] * H[j + 1, k]
-                H[j + 1, k] = -sn[j] * H[j, k] + cs[j] * H[j + 1, k]
-                H[j, k] = t
-            d = np.hypot(H[k, k], H[k + 1, k])
-            cs[k] = H[k, k] / d
-            sn[k] = H[k + 1, k] / d
-            H[k, k] = d
-            H[k + 1, k] = 0.0
-            g[k + 1] = -sn[k] * g[k]
-            g[k] = cs[k] * g[k]
+            givens_column(H, cs, sn, g, k)
             k_done = k + 1
             if abs(g[k + 1]) <= tol * bnorm or h_sub == 0.0:  # converged or happy breakdown
                 converged = True

@@ -425,6 +425,71 @@ def bending_gradient_forces(x, tri, kb, c0, force, cot, amix, lap, nrm, nlen, de
 
 
 @njit(cache=True)
+def remove_rigid_load(x, force):
+    """Subtract from the nodal forces ``force`` (N, 3), in place, the distribution
+    F0 + Omega x (x_i - xbar) (one F0 and Omega for all nodes, xbar the node mean) that
+    carries their net force and net torque about xbar, so that both vanish.
+
+    Why: the pointwise (Meyer) bending load is not the gradient of a translation- and
+    rotation-invariant energy, so its discretisation error includes a net force and
+    torque (up to ~2 % of sum |F| with c0 = "rest"); on a free capsule in Stokes flow
+    these drive a spurious translation and rotation.  A load that is exactly balanced
+    (the shear forces, the variational bending force) is left unchanged to round-off.
+    """
+    n = x.shape[0]
+    xb0 = 0.0
+    xb1 = 0.0
+    xb2 = 0.0
+    f0 = 0.0
+    f1 = 0.0
+    f2 = 0.0
+    for i in range(n):
+        xb0 += x[i, 0]
+        xb1 += x[i, 1]
+        xb2 += x[i, 2]
+        f0 += force[i, 0]
+        f1 += force[i, 1]
+        f2 += force[i, 2]
+    xb0 /= n
+    xb1 /= n
+    xb2 /= n
+    f0 /= n
+    f1 /= n
+    f2 /= n
+    # torque T = sum r x (F - F0) and M = sum (|r|^2 I - r r^T), r = x - xbar
+    T = np.zeros(3)
+    M = np.zeros((3, 3))
+    for i in range(n):
+        r0 = x[i, 0] - xb0
+        r1 = x[i, 1] - xb1
+        r2 = x[i, 2] - xb2
+        g0 = force[i, 0] - f0
+        g1 = force[i, 1] - f1
+        g2 = force[i, 2] - f2
+        T[0] += r1 * g2 - r2 * g1
+        T[1] += r2 * g0 - r0 * g2
+        T[2] += r0 * g1 - r1 * g0
+        rr = r0 * r0 + r1 * r1 + r2 * r2
+        M[0, 0] += rr - r0 * r0
+        M[1, 1] += rr - r1 * r1
+        M[2, 2] += rr - r2 * r2
+        M[0, 1] -= r0 * r1
+        M[0, 2] -= r0 * r2
+        M[1, 2] -= r1 * r2
+    M[1, 0] = M[0, 1]
+    M[2, 0] = M[0, 2]
+    M[2, 1] = M[1, 2]
+    om = np.linalg.solve(M, T)   # sum r x (Omega x r) = M Omega
+    for i in range(n):
+        r0 = x[i, 0] - xb0
+        r1 = x[i, 1] - xb1
+        r2 = x[i, 2] - xb2
+        force[i, 0] -= f0 + om[1] * r2 - om[2] * r1
+        force[i, 1] -= f1 + om[2] * r0 - om[0] * r2
+        force[i, 2] -= f2 + om[0] * r1 - om[1] * r0
+
+
+@njit(cache=True)
 def membrane_force_density(x, tri, area0, grad0, code, params, kb, bending_kind, c0, density,
                            force, lumped, cot, amix, lap, nrm, nlen, deficit, twoH, gauss, phi,
                            lphi, wn, vn, beta):
@@ -432,12 +497,16 @@ def membrane_force_density(x, tri, area0, grad0, code, params, kb, bending_kind,
     and the force density force / lumped P1 area into ``density``.
 
     bending_kind: 0 none, 1 pointwise Meyer load (:func:`bending_forces`),
-    2 exact gradient of the discrete energy (:func:`bending_gradient_forces`).
+    2 exact gradient of the discrete energy (:func:`bending_gradient_forces`),
+    3 the pointwise load with its net force and torque removed (:func:`remove_rigid_load`;
+    the shear forces are balanced already, so only the bending load's error is removed).
     """
     shear_forces(x, tri, area0, grad0, code, params, force, lumped)
-    if bending_kind == 1:
+    if bending_kind == 1 or bending_kind == 3:
         bending_forces(x, tri, kb, c0, lumped, force, cot, amix, lap, nrm, nlen, deficit, twoH,
                        gauss, phi, lphi)
+        if bending_kind == 3:
+            remove_rigid_load(x, force)
     elif bending_kind == 2:
         bending_gradient_forces(x, tri, kb, c0, force, cot, amix, lap, nrm, nlen, deficit, twoH,
                                 gauss, phi, wn, vn, beta)

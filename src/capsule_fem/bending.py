@@ -89,7 +89,7 @@ def discrete_curvatures(points, triangles) -> Curvatures:
     return c
 
 
-BENDING_FORCES = {"pointwise": 1, "variational": 2}
+BENDING_FORCES = {"pointwise": 1, "variational": 2, "balanced": 3}
 
 
 class Helfrich:
@@ -99,15 +99,26 @@ class Helfrich:
     material points, or ``"rest"``: c0 = -2 H of the reference mesh (discrete, same
     operator), which makes the reference shape exactly force-free.
 
-    ``force``: ``"pointwise"`` (default; the Meyer/Kumar-Graham load above, as in the
-    paper) or ``"variational"``: the exact gradient -dE_h/dx of the same discrete
-    energy E_h (Numba, hand-differentiated; conserves net force and torque to round-off
-    and is energy-consistent, but is noisier pointwise at the 12 valence-5 nodes of an
-    icosphere mesh, e.g. +25% normal load there on the c0 = 1 sphere).
+    ``force``: ``"balanced"`` (default): the Meyer/Kumar-Graham pointwise load above
+    (the paper's) minus the rigid-body distribution F0 + Omega x r that carries its
+    spurious net force and torque (:func:`capsule_fem._membrane_kernels.remove_rigid_load`);
+    ``"pointwise"``: the same load without that correction; ``"variational"``: the exact
+    gradient -dE_h/dx of the same discrete energy E_h (Numba, hand-differentiated;
+    conserves net force and torque to round-off and is energy-consistent, but is noisier
+    pointwise at the 12 valence-5 nodes of an icosphere mesh, e.g. +25% normal load
+    there on the c0 = 1 sphere, and costs ~2.4x the pointwise load).
+
+    Why "balanced" is the default: a free capsule must feel no net force or torque from
+    its own membrane.  The raw pointwise load with c0 = "rest" carries up to ~2 % of
+    sum |F| as net force/torque, and that spurious torque changes which orbit a
+    capsule reaches: AR 2, kB 0.2, lambda 5, Ca 1, alpha 5 goes to the shear plane
+    (theta_bar -> 90) with "pointwise" but rolls (theta_bar 1.3 deg at t = 300, the
+    paper's result) with "balanced" and with "variational", which agree with each other
+    to 0.1 deg (docs/reproduction.md).
     """
 
     def __init__(self, reference_points, triangles, bending_modulus, spontaneous_curvature="rest",
-                 force="pointwise"):
+                 force="balanced"):
         if force not in BENDING_FORCES:
             raise ValueError(f"bending force must be one of {sorted(BENDING_FORCES)}, got {force!r}")
         self.kind = BENDING_FORCES[force]
@@ -134,6 +145,12 @@ class Helfrich:
         ``lumped``: lumped P1 areas of the current configuration (quadrature weights of
         the pointwise load)."""
         ws = self.workspace()
+        if self.kind == 3:
+            fb = np.zeros_like(force)
+            e = _k.bending_forces(x, self.triangles, self.bending_modulus, self.c0, lumped, fb, *ws[:10])
+            _k.remove_rigid_load(np.ascontiguousarray(x, dtype=np.float64), fb)
+            force += fb
+            return e
         if self.kind == 1:
             return _k.bending_forces(x, self.triangles, self.bending_modulus, self.c0, lumped, force,
                                      *ws[:10])

@@ -40,6 +40,26 @@ default ``bending_dt_factor = 0.2`` keeps a factor of 4 to the measured limit:
 
     dt = min(dt_factor Ca l_min, bending_dt_factor Ca l_min^3 / kB, max_dt).
 
+Oscillation guard (in :class:`AB2`)
+-----------------------------------
+Past its limit, the explicit step does not always blow up: the growing parasitic
+AB2 mode (root near -1) can saturate nonlinearly, and the run then completes with
+node velocities that reverse every step, no fold and a volume/energy still inside
+the guards' bounds -- measured (issue 9, docs/stability.md): AR-2 capsule, level 2,
+Ca 0.05, kB 0.02, dt_factor 0.16 with the bending cap off ran its 700 steps to the
+end with the membrane energy up to 10x too large and jumping between records, and 4.4 %
+volume lost despite the volume correction.  AB2 therefore watches the change of the
+velocity from step to step, dv_n = v_n - v_{n-1}: when ``max|dv_n| > 0.5 max|v_n|``
+and ``dv_n`` points against ``dv_{n-1}`` (cosine < -0.5, a sign reversal every step)
+for ``OSCILLATION_STEPS`` = 10 consecutive steps, it raises :class:`InstabilityError`.
+Measured margins (checks/oscillation_probe.py, level 2, 700 steps): every stable run
+had max|dv|/max|v| <= 0.080 (0.0004-0.036 after the first 50 steps; lambda 1-100,
+Ca 0.05-10, kB 0-1, including dt_factor 0.113 and bending_dt_factor 0.8); every
+oscillating one had a median of 1.5-2.0.  The alternation condition keeps a fast but monotonic decay (principal AB2
+root in (0, 1), e.g. the velocity of a pure stiff relaxation) from triggering it.
+The streak counter is not part of ``history()``: a resumed run only re-counts up
+to 10 steps.
+
 Guards (:class:`Guards`)
 ------------------------
 After every step: non-finite positions; inverted triangles, i.e. a triangle normal
@@ -64,9 +84,14 @@ from . import _step_kernels as _sk
 
 
 __all__ = ["InstabilityError", "Integrator", "AB2", "RK2", "make_integrator", "ab2_coefficients",
-           "adaptive_dt", "land_on_event", "Guards", "BENDING_DT_FACTOR"]
+           "adaptive_dt", "land_on_event", "Guards", "BENDING_DT_FACTOR", "OSCILLATION_RATIO",
+           "OSCILLATION_STEPS"]
 
 BENDING_DT_FACTOR = 0.2
+# oscillation guard of AB2 (module docstring): max|v_n - v_{n-1}| / max|v_n| above this,
+# with a step-to-step sign reversal of the change, for this many consecutive steps
+OSCILLATION_RATIO = 0.5
+OSCILLATION_STEPS = 10
 
 
 class InstabilityError(RuntimeError):
@@ -80,6 +105,7 @@ class InstabilityError(RuntimeError):
         self.cause = cause
         self.t = float(t)
         self.suggested_dt_factor = suggested_dt_factor
+        self.hint = hint
         msg = f"instability at t = {self.t:.6g}: {cause}"
         if suggested_dt_factor is not None:
             msg += f"; try time.dt_factor = {suggested_dt_factor:.3g}"
@@ -145,6 +171,8 @@ class AB2(Integrator):
         super().__init__()
         self.v_prev = None
         self.dt_prev = None
+        self._dv_prev = None   # v_{n-1} - v_{n-2}, for the oscillation guard
+        self._streak = 0       # consecutive steps that looked like a step-scale oscillation
 
     def step(self, f, x, t, dt):
         v = f(x, t)
@@ -154,11 +182,34 @@ class AB2(Integrator):
             self.evaluations += 1
             x_new = x + (0.5 * dt) * (v + k2)
         else:
+            self._watch_oscillation(v, t)
             b0, b1 = ab2_coefficients(dt, self.dt_prev)
             x_new = x + dt * (b0 * v + b1 * self.v_prev)
         self.v_prev = v
         self.dt_prev = float(dt)
         return x_new
+
+    def _watch_oscillation(self, v, t):
+        """The oscillation guard of the module docstring (call before v_prev moves on)."""
+        dv = v - self.v_prev
+        dv_prev, self._dv_prev = self._dv_prev, dv
+        if dv_prev is None:
+            return
+        big = np.abs(dv).max() > OSCILLATION_RATIO * np.abs(v).max()
+        reversing = False
+        if big:
+            dot = float(np.vdot(dv, dv_prev))
+            norms = math.sqrt(float(np.vdot(dv, dv)) * float(np.vdot(dv_prev, dv_prev)))
+            reversing = norms > 0.0 and dot < -0.5 * norms
+        self._streak = self._streak + 1 if (big and reversing) else 0
+        if self._streak >= OSCILLATION_STEPS:
+            ratio = np.abs(dv).max() / max(np.abs(v).max(), 1e-300)
+            self._streak = 0
+            raise InstabilityError(
+                f"step-scale oscillation (node velocities reversed every step for {OSCILLATION_STEPS} "
+                f"steps, max|v_n - v_(n-1)| = {ratio:.3g} max|v_n|): the explicit step is past its "
+                "stability limit", t, None,
+                "(reduce time.dt_factor, or time.bending_dt_factor where the bending cap sets dt)")
 
     def history(self) -> dict:
         if self.v_prev is None:
@@ -169,12 +220,15 @@ class AB2(Integrator):
         if history and history.get("v_prev") is not None:
             self.v_prev = np.array(history["v_prev"], dtype=np.float64)
             self.dt_prev = float(history["dt_prev"])
+            self._dv_prev, self._streak = None, 0
         else:
             self.reset()
 
     def reset(self) -> None:
         self.v_prev = None
         self.dt_prev = None
+        self._dv_prev = None
+        self._streak = 0
 
 
 def make_integrator(scheme: str) -> Integrator:

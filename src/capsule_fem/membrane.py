@@ -41,13 +41,14 @@ class Membrane:
     bending_modulus : K_B / (a^2 G); 0 switches bending off (no bending work at all).
     spontaneous_curvature : c0 = -2 H0; a number, an (N,) array at the material
         points, or ``"rest"`` (c0 = -2 H of the reference mesh: force-free rest shape).
-    bending_force : ``"pointwise"`` (Meyer/Kumar-Graham load, the paper's choice) or
-        ``"variational"`` (exact gradient of the discrete bending energy); see
-        :class:`~capsule_fem.bending.Helfrich`.
+    bending_force : ``"balanced"`` (default: the paper's Meyer/Kumar-Graham pointwise load
+        with its spurious net force and torque removed), ``"pointwise"`` (the same load
+        uncorrected) or ``"variational"`` (exact gradient of the discrete bending
+        energy); see :class:`~capsule_fem.bending.Helfrich`.
     """
 
     def __init__(self, reference_mesh, law: MembraneLaw, bending_modulus: float = 0.0,
-                 spontaneous_curvature="rest", bending_force: str = "pointwise"):
+                 spontaneous_curvature="rest", bending_force: str = "balanced"):
         if not isinstance(law, MembraneLaw):
             raise TypeError(f"law must be a capsule_fem.laws law, got {type(law).__name__}")
         kb = float(bending_modulus)

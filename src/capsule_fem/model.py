@@ -260,7 +260,7 @@ def build_model(scene) -> Model:
     m = scene.membrane
     drop = m.law == "tension"
     membrane = Membrane(ref, _law(m), bending_modulus=m.bending_modulus,
-                        spontaneous_curvature=m.spontaneous_curvature)
+                        spontaneous_curvature=m.spontaneous_curvature, bending_force=m.bending_force)
     solver = StokesSolver(ref, viscosity_ratio=scene.flow.viscosity_ratio, flow=_flow(scene.flow))
     # markers on the rest shape's symmetry axis (p) and equator; for a sphere the
     # axis is the vorticity axis z, so the equator markers show tank-treading.

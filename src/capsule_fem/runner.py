@@ -450,6 +450,7 @@ class Run:
                     rec = self._record(state, t_now, self.dt)
                     guards.check_energy(rec["_energy_total"], t_now)
                     rec.pop("_energy_total")
+                    _check_record_finite(rec, t_now)   # no NaN ever reaches diagnostics.h5
                     diag.append(rec)
                     ev.advance_past(t_now)
                     last_good = (state, t_now, self.step, self.dt, integ.history(),
@@ -491,13 +492,15 @@ class Run:
                 except InstabilityError as exc:
                     checkpoint(out / "last_good.npz", state, t, step, self.dt, hist,
                                {e.name: e.index for e in events}, solver_w)
+                    if exc.suggested_dt_factor is None:   # raised inside the integrator
+                        exc = InstabilityError(exc.cause, exc.t, 0.5 * sc.time.dt_factor, exc.hint)
                     if dt_ad < sc.time.dt_factor * model.capillary_number * l_min * (1 - 1e-12) \
                             and model.bending_modulus > 0:
                         # the bending cap set this step: that is the factor to reduce
                         raise InstabilityError(exc.cause, exc.t, exc.suggested_dt_factor,
                                                "(the bending limit set dt here: try time.bending_dt_factor = "
                                                f"{0.5 * sc.time.bending_dt_factor:.3g})") from None
-                    raise
+                    raise exc from None
                 state, t = model.project_markers(new), t_new
                 step += 1
                 self.t, self.step, self.dt = t, step, h
@@ -588,6 +591,18 @@ class Run:
                   cell_data={"tension_1": pt[:, 0], "tension_2": pt[:, 1]})
         mk = np.array(model.markers(state))
         mvtk.write(t, mk, None, point_data={"marker_id": np.arange(len(mk), dtype=float)})
+
+
+# orientation angles are NaN by design for a round shape (no long axis); everything else
+# in a diagnostics record must be finite
+_MAY_BE_NAN = ("theta_deg", "phi_deg", "inclination_deg")
+
+
+def _check_record_finite(rec: dict, t: float) -> None:
+    """InstabilityError naming the first non-finite field of a diagnostics record."""
+    for k, v in rec.items():
+        if k not in _MAY_BE_NAN and not np.all(np.isfinite(np.asarray(v, float))):
+            raise InstabilityError(f"non-finite {k} in the diagnostics record", t)
 
 
 # temporary names of the atomic writers (checkpoint, scene.toml, io's HDF5 rebuild,

@@ -20,6 +20,7 @@ The documented contract (issue 4) and the extras (marked +)::
     skalak_C = 10.0              # > 0
     bending_modulus = 0.02       # kB = K_B / (a^2 G) >= 0; 0 switches bending off
     spontaneous_curvature = "rest"  # "rest" or a number (c0 a)
+    bending_force = "balanced"   # + "balanced" | "pointwise" | "variational" (see bending.py)
     [flow]
     kind = "simple-shear"        # "simple-shear" | "planar-extension"
     capillary_number = 0.2       # Ca = mu gammadot a / G (sigma for a drop), > 0
@@ -43,6 +44,22 @@ The documented contract (issue 4) and the extras (marked +)::
     average_window = 50.0        # + time window (last T units) of the summary averages
     log_every_s = 30.0           # + wall seconds between log lines when stdout is not a TTY
 
+Accuracy presets (issue 8, item 3; optional top-level key, before the first section)::
+
+    accuracy = "paper"           # "draft" | "paper" | "converged"; absent = the defaults above
+
+A preset only changes the defaults of the keys it names (ACCURACY_PRESETS); a key
+given explicitly in the file (or by ``--set``) wins over the preset.  The resolved
+scene written by :func:`scene_to_toml` keeps the preset's name and the resolved
+values, so a resumed run reproduces it.  The values come from the speed-accuracy map
+of docs/performance.md, section 5 (benchmarks/accuracy.py):
+
+    draft      mesh_level 2, dt_factor 0.05  (a factor 2.3 below the level-2 stability
+                                              limit 0.113-0.135 of docs/stability.md; its time
+                                              error is < 1 % of the level-2 spatial error)
+    paper      mesh_level 2, dt_factor 0.02  (the paper's resolution: today's defaults)
+    converged  mesh_level 3, dt_factor 0.02
+
 A mesh file named in ``capsule.shape`` is resolved relative to the scene file's
 directory and checked with :func:`capsule_fem.geometry.load_mesh` during
 validation; the resolved scene stores its absolute path.
@@ -64,7 +81,7 @@ import sys
 from pathlib import Path
 from typing import Any, Literal, Union
 
-from pydantic import (BaseModel, ConfigDict, Field, ValidationError, ValidationInfo,
+from pydantic import (BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, ValidationInfo,
                       field_validator)
 
 if sys.version_info >= (3, 11):
@@ -74,12 +91,22 @@ else:  # pragma: no cover
 
 __all__ = ["SceneError", "Scene", "CapsuleSection", "MembraneSection", "FlowSection",
            "TimeSection", "OutputSection", "load_scene", "parse_scene", "scene_to_toml",
-           "scene_to_dict", "scene_from_toml", "apply_overrides", "SHAPES", "LAWS", "FLOWS", "SCHEMES"]
+           "scene_to_dict", "scene_from_toml", "apply_overrides", "SHAPES", "LAWS", "FLOWS", "SCHEMES",
+           "ACCURACY_PRESETS"]
 
 SHAPES = ("sphere", "prolate", "oblate")
 LAWS = ("skalak", "neo-hookean", "tension")
 FLOWS = ("simple-shear", "planar-extension")
 SCHEMES = ("ab2", "rk2")
+
+# accuracy = "..." (top-level key): the defaults each preset sets, {section: {key: value}};
+# chosen from the measured speed-accuracy map (docs/performance.md, section 5)
+ACCURACY_PRESETS = {
+    "draft": {"capsule": {"mesh_level": 2}, "time": {"dt_factor": 0.05}},
+    "paper": {"capsule": {"mesh_level": 2}, "time": {"dt_factor": 0.02}},
+    "converged": {"capsule": {"mesh_level": 3}, "time": {"dt_factor": 0.02}},
+}
+ACCURACY_KEY = "accuracy"
 
 
 class SceneError(ValueError):
@@ -182,6 +209,10 @@ class MembraneSection(_Section):
     bending_modulus: float = Field(0.02, description="a finite number in [0, 1e3]")
     spontaneous_curvature: Union[Literal["rest"], float] = Field(
         "rest", description='"rest" or a number in [-1e3, 1e3]')
+    # + the discrete bending load (capsule_fem.bending.Helfrich): "balanced" = the paper's
+    # pointwise load minus its spurious net force and torque (default), "pointwise" = raw,
+    # "variational" = exact gradient of the discrete energy (docs/reproduction.md)
+    bending_force: Literal["balanced", "pointwise", "variational"] = "balanced"
 
     @field_validator("skalak_C")
     @classmethod
@@ -295,6 +326,14 @@ class Scene(BaseModel):
     flow: FlowSection = Field(default_factory=FlowSection)
     time: TimeSection = Field(default_factory=TimeSection)
     output: OutputSection = Field(default_factory=OutputSection)
+    # the accuracy preset the scene was resolved with (None: none); private, so the
+    # sections, scene_to_dict and everything that walks them are as without presets
+    _accuracy: str | None = PrivateAttr(default=None)
+
+    @property
+    def accuracy(self) -> str | None:
+        """Name of the accuracy preset (``ACCURACY_PRESETS``) or None."""
+        return self._accuracy
 
     @property
     def is_drop(self) -> bool:
@@ -401,9 +440,12 @@ def apply_overrides(data: dict, overrides) -> dict:
             raise SceneError(f"--set {item!r}: expected section.key=value")
         path, value = item.split("=", 1)
         parts = path.strip().split(".")
-        if len(parts) != 2 or not all(parts):
+        if (len(parts) != 2 or not all(parts)) and parts != [ACCURACY_KEY]:
             raise SceneError(f"--set {item!r}: expected section.key=value with exactly one dot, "
                              f"e.g. flow.capillary_number=0.1")
+        if len(parts) == 1 and parts[0] == ACCURACY_KEY:  # the one top-level key
+            out[ACCURACY_KEY] = _parse_value(value.strip())
+            continue
         sec, key = parts
         if sec not in _SECTIONS:
             allowed = ", ".join(_SECTIONS)
@@ -415,15 +457,38 @@ def apply_overrides(data: dict, overrides) -> dict:
     return out
 
 
+def _apply_preset(data: dict, source: str) -> tuple[dict, str | None]:
+    """Remove the top-level ``accuracy`` key and fill in the defaults of its preset
+    (keys present in the data win).  Returns (data, preset name or None)."""
+    if ACCURACY_KEY not in data:
+        return data, None
+    name = data[ACCURACY_KEY]
+    if not isinstance(name, str) or name not in ACCURACY_PRESETS:
+        allowed = " | ".join(f'"{k}"' for k in ACCURACY_PRESETS)
+        raise SceneError(f"{source}: {ACCURACY_KEY}: unknown accuracy preset (got {_short(name)}); "
+                         f"allowed: {allowed} (or no {ACCURACY_KEY} key)")
+    out = {k: v for k, v in data.items() if k != ACCURACY_KEY}
+    for sec, keys in ACCURACY_PRESETS[name].items():
+        table = out.get(sec, {})
+        if isinstance(table, dict):  # a non-table is reported by the validation below
+            out[sec] = {**keys, **table}
+    return out, name
+
+
 def parse_scene(data: dict, source: str = "scene", base_dir: str | Path = ".") -> Scene:
-    """Validate a raw dict (as read from TOML) into a :class:`Scene`."""
+    """Validate a raw dict (as read from TOML) into a :class:`Scene`.
+
+    A top-level ``accuracy`` key selects a preset of defaults (``ACCURACY_PRESETS``);
+    keys given in ``data`` override it."""
     if not isinstance(data, dict):
         raise SceneError(f"{source}: a scene must be a table of sections")
+    data, preset = _apply_preset(data, source)
     try:
         scene = Scene.model_validate(data, context={"base_dir": str(base_dir)})
     except ValidationError as exc:
         raise SceneError(_format_errors(exc, source)) from None
     _check_record_counts(scene, source)
+    scene._accuracy = preset
     return scene
 
 
@@ -446,14 +511,20 @@ def load_scene(path, overrides=None) -> Scene:
 
 
 def scene_to_dict(scene: Scene) -> dict:
-    """Plain dict of the resolved scene (JSON/TOML-ready)."""
+    """Plain dict of the resolved scene's sections (JSON/TOML-ready).  The accuracy
+    preset's name is not in it (its values are): see :func:`scene_to_toml`."""
     return scene.model_dump(mode="json")
 
 
 def scene_to_toml(scene: Scene) -> str:
-    """The resolved scene as TOML; ``parse_scene(tomllib.loads(text))`` gives it back."""
+    """The resolved scene as TOML; ``parse_scene(tomllib.loads(text))`` gives it back.
+    A scene resolved with an accuracy preset starts with ``accuracy = "<name>"``; every
+    resolved value follows explicitly, so the text gives the same scene."""
     import tomli_w
-    return tomli_w.dumps(scene_to_dict(scene))
+    d = scene_to_dict(scene)
+    if scene.accuracy is not None:
+        d = {ACCURACY_KEY: scene.accuracy, **d}
+    return tomli_w.dumps(d)
 
 
 def scene_from_toml(text: str, source: str = "scene") -> Scene:

@@ -56,6 +56,12 @@ subtraction (t in [0, 2]), -6.9e-4 with it (t in [0, 2]; -2.5e-4 over [0, 10]; t
 normal a_j / w_j gives -3.4e-3); level 3: -1.2e-2 without, -6.2e-5 with it (+3.5e-5 over
 [0, 10]); lambda = 5, level 2: -5.0e-3 without, -4.1e-4 with it.  GMRES needs 5-8 iterations
 (tol 1e-8, cold start) for lambda from 0.01 to 100 on a sphere, up to ~17 on an AR = 5 spheroid.
+
+Optional backend "fmm" (fmm3dpy, extra ``capsule-fem[fmm]``): the far-field point sums by the
+FMM at relative precision ``fmm_eps``, everything local unchanged (tests/test_fmm.py).  With
+the fmm3dpy 2.1.0 wheel (serial) it is slower than dense up to the sizes measured (10242
+nodes: 7x at lambda = 1, 8x at lambda = 5, fmm_eps = 1e-9, 1 thread); the extrapolated
+crossover is ~1e5 nodes (docs/performance.md section 2).  Dense stays the default.
 """
 from __future__ import annotations
 
@@ -64,6 +70,8 @@ import warnings
 import numpy as np
 
 from . import _bim_kernels as bk
+from . import _fmm
+from ._gmres import gmres
 from .flows import SimpleShear
 
 __all__ = ["StokesSolver", "gauss_legendre_01"]
@@ -173,14 +181,32 @@ class StokesSolver:
     dense_max_nodes : int
         Up to this many nodes the double-layer operator is assembled as a dense matrix once per
         call (cheaper than on-the-fly sums over several GMRES iterations); above, matrix-free.
+        Dense backend only.
+    backend : "dense" or "fmm"
+        How the far-field point sums are evaluated.  "dense" (default): the O(N^2) Numba sums.
+        "fmm": fmm3dpy's fast multipole method (optional extra ``capsule-fem[fmm]``; ImportError
+        naming it otherwise) replaces only the point sums -- the single layer of f and of the
+        normal field, the stresslet sum of the double layer and its flux -- while the self and
+        near corrections and the deflation are unchanged; GMRES then runs in Python
+        (``_gmres.gmres``, same algorithm and stopping rule as the compiled one).
+    fmm_eps : float
+        Requested relative precision of the FMM (backend "fmm").
     """
 
     def __init__(self, mesh, viscosity_ratio: float = 1.0, flow=SimpleShear(), *, near_rings: int = 1,
                  near_order: int = 2, self_order: int = 8, tol: float = 1e-8, restart: int = 40,
                  max_iterations: int = 200, dense_max_nodes: int = 400,
-                 normal_subtraction: str | None = "unit", extrapolate: bool = True):
+                 normal_subtraction: str | None = "unit", extrapolate: bool = True,
+                 backend: str = "dense", fmm_eps: float = 1e-9):
         if normal_subtraction not in ("lumped", "unit", None):
             raise ValueError(f"normal_subtraction must be 'lumped', 'unit' or None, got {normal_subtraction!r}")
+        if backend not in ("dense", "fmm"):
+            raise ValueError(f"backend must be 'dense' or 'fmm', got {backend!r}")
+        if backend == "fmm":
+            _fmm.require()
+            if not (np.isfinite(fmm_eps) and 0.0 < fmm_eps < 1.0):
+                raise ValueError(f"fmm_eps must be in (0, 1), got {fmm_eps!r}")
+        self.backend, self.fmm_eps = backend, float(fmm_eps)
         self.normal_subtraction = normal_subtraction
         self._subtract = {None: 0, "unit": 1, "lumped": 2}[normal_subtraction]
         lam = float(viscosity_ratio)
@@ -199,7 +225,7 @@ class StokesSolver:
         self._gs = gauss_legendre_01(self_order)
         self._gn = gauss_legendre_01(near_order)
         self.tol, self.restart, self.max_iterations = float(tol), int(restart), int(max_iterations)
-        self.dense = n <= dense_max_nodes
+        self.dense = n <= dense_max_nodes and backend == "dense"
         self.kappa = (1.0 - lam) / (1.0 + lam)
         # workspace
         self._w = np.zeros(n)
@@ -228,12 +254,38 @@ class StokesSolver:
         """Int G . f dS at the nodes (no prefactor), with the normal load subtracted when
         enabled: S[f](x_i) - c_i S[nu](x_i); geometry must be current."""
         f = np.ascontiguousarray(f, dtype=np.float64)
+        if self.backend == "fmm":
+            return self._single_layer_fmm(x, f)
         out = np.empty((self.n_points, 3))
         ptr, rt, rc = self._ring
         g, gw = self._gn
         bk.single_layer(x, self._w, self._a, f, self._subtract, self._nu, self._c, self.triangles,
                         ptr, rt, rc, self._gs[0], self._gs[1], self._near[0], self._near[1], g, gw, out)
         return out
+
+    def _single_layer_fmm(self, x, f):
+        """_single_layer_raw with the point sums of w f and w nu by the FMM (one tree), then
+        the same self and near corrections as the fused dense kernel."""
+        w, nu, c = self._w, self._nu, self._c
+        if self._subtract:
+            bk.normal_field(w, self._a, self._subtract == 1, nu)
+            bk.normal_load(f, nu, c)
+            p = _fmm.stokeslet_sums(x, np.stack([w[:, None] * f, w[:, None] * nu]), self.fmm_eps)
+            out = p[0] - c[:, None] * p[1]
+        else:
+            nu[:] = 0.0
+            c[:] = 0.0
+            out = _fmm.stokeslet_sums(x, w[:, None] * f, self.fmm_eps)[0]
+        out = np.ascontiguousarray(out)
+        ptr, rt, rc = self._ring
+        bk.stokeslet_self_correction(x, self.triangles, ptr, rt, rc, f, nu, c, self._gs[0], self._gs[1], out)
+        bk.near_correction(x, self._near[0], self._near[1], f, nu, c, self._gn[0], self._gn[1], out)
+        return out
+
+    def _stresslet_fmm(self, x, q, flux):
+        """K[q] = sum_j (q_j - q_i) . T(x_j - x_i) . a_j by the FMM: the plain stresslet sum
+        minus q_i . M_i, M_i = ``flux`` (the stresslet flux of the area vectors)."""
+        return _fmm.stresslet_sum(x, q, self._a, self.fmm_eps)[0] - np.einsum("ipm,im->ip", flux, q)
 
     def single_layer(self, points, f):
         """(1/(8 pi)) Int G . f dS at the nodes: the velocity a P1 force density f (mu = 1)
@@ -245,6 +297,9 @@ class StokesSolver:
         """D[q] = (1/(4 pi)) PV Int q . T . n dS at the nodes, (N, 3) (rigid motions -> -q)."""
         x = self._geometry(points)
         q = np.ascontiguousarray(q, dtype=np.float64)
+        if self.backend == "fmm":
+            out = self._stresslet_fmm(x, q, _fmm.stresslet_flux(x, self._a, self.fmm_eps))
+            return out / (4.0 * np.pi) - q
         out = np.empty((self.n_points, 3))
         bk.stresslet_sum(x, self._a, q, out)
         return out / (4.0 * np.pi) - q
@@ -298,14 +353,18 @@ class StokesSolver:
         V = self._V
         bk.rigid_modes(x, self._w, V)
         wts = self._w
+        fmm = self.backend == "fmm"
+        flux = _fmm.stresslet_flux(x, self._a, self.fmm_eps) if fmm else None
         if self.dense:
             mat = self._mat
             bk.stresslet_matrix(x, self._a, mat)
         else:
             mat = self._mat_none
 
-        def matvec(u):  # only for the residual report after max_iterations
-            if self.dense:
+        def matvec(u):  # the residual report after max_iterations; the operator of the fmm path
+            if fmm:
+                ku = self._stresslet_fmm(x, u.reshape(n, 3), flux).reshape(-1)
+            elif self.dense:
                 ku = mat @ u
             else:
                 out = np.empty((n, 3))
@@ -322,9 +381,12 @@ class StokesSolver:
         w0 = self._initial_guess(b)
         # GMRES in one compiled call (a Python-level loop cost more than the
         # operator at 162 nodes: benchmarks/step.py)
-        w = np.empty_like(b)
-        its = int(bk.gmres_deflated(self.dense, mat, x, self._a, a, nv, wts, V, kap, b, w0,
-                                    self.tol, self.restart, self.max_iterations, w))
+        if fmm:  # the FMM cannot be called from compiled code: Python GMRES, same algorithm
+            w, its = gmres(matvec, b, w0, self.tol, self.restart, self.max_iterations)
+        else:
+            w = np.empty_like(b)
+            its = int(bk.gmres_deflated(self.dense, mat, x, self._a, a, nv, wts, V, kap, b, w0,
+                                        self.tol, self.restart, self.max_iterations, w))
         self.last_residual = None
         if its >= self.max_iterations:
             r = b - matvec(w)

@@ -1,0 +1,127 @@
+"""Accuracy presets: the top-level scene key ``accuracy = "draft" | "paper" | "converged"``.
+
+The expected values below are the documented ones (docs/performance.md, section 5, and the
+scene module's docstring), written out here rather than read from ``ACCURACY_PRESETS``, so a
+change of the code's table without the documentation fails here.
+"""
+from __future__ import annotations
+
+import tomllib
+
+import numpy as np
+import pytest
+
+from capsule_fem.cli import main
+from capsule_fem.scene import (Scene, SceneError, apply_overrides, load_scene, parse_scene,
+                               scene_from_toml, scene_to_dict, scene_to_toml)
+
+# documented preset values (docs/performance.md section 5): (mesh_level, dt_factor)
+DOCUMENTED = {"draft": (2, 0.05), "paper": (2, 0.02), "converged": (3, 0.02)}
+
+
+@pytest.mark.parametrize("name", sorted(DOCUMENTED))
+def test_preset_resolves_to_documented_values(name):
+    s = parse_scene({"accuracy": name})
+    level, df = DOCUMENTED[name]
+    assert s.accuracy == name
+    assert (s.capsule.mesh_level, s.time.dt_factor) == (level, df)
+    # every other key keeps its default: the preset touches only what it documents
+    d, base = scene_to_dict(s), scene_to_dict(Scene())
+    changed = {(sec, k) for sec in d for k in d[sec] if d[sec][k] != base[sec][k]}
+    assert changed <= {("capsule", "mesh_level"), ("time", "dt_factor")}
+
+
+def test_absent_preset_is_todays_behaviour():
+    s = parse_scene({})
+    assert s.accuracy is None
+    assert s == Scene()
+    assert scene_to_dict(s) == Scene().model_dump(mode="json")
+    assert "accuracy" not in scene_to_toml(s)
+
+
+def test_explicit_keys_override_the_preset(tmp_path):
+    s = parse_scene({"accuracy": "converged", "time": {"dt_factor": 0.01}})
+    assert (s.capsule.mesh_level, s.time.dt_factor) == (3, 0.01)
+    s = parse_scene({"accuracy": "draft", "capsule": {"mesh_level": 3, "shape": "sphere"}})
+    assert (s.capsule.mesh_level, s.time.dt_factor, s.capsule.shape) == (3, 0.05, "sphere")
+    # --set overrides win too, and --set may choose the preset itself
+    p = tmp_path / "s.toml"
+    p.write_text('accuracy = "draft"\n[time]\nt_end = 1.0\n')
+    s = load_scene(p, overrides=["time.dt_factor=0.04"])
+    assert (s.accuracy, s.capsule.mesh_level, s.time.dt_factor, s.time.t_end) == ("draft", 2, 0.04, 1.0)
+    s = load_scene(p, overrides=["accuracy=converged"])
+    assert (s.accuracy, s.capsule.mesh_level, s.time.dt_factor) == ("converged", 3, 0.02)
+    assert apply_overrides({}, ['accuracy="paper"']) == {"accuracy": "paper"}
+
+
+@pytest.mark.parametrize("name", sorted(DOCUMENTED))
+def test_toml_round_trip_keeps_preset_and_values(name):
+    s = parse_scene({"accuracy": name, "flow": {"capillary_number": 0.3}})
+    text = scene_to_toml(s)
+    raw = tomllib.loads(text)
+    # the preset is recorded, and so are the resolved values (a resume does not depend
+    # on the preset table staying the same)
+    assert raw["accuracy"] == name
+    assert (raw["capsule"]["mesh_level"], raw["time"]["dt_factor"]) == DOCUMENTED[name]
+    back = scene_from_toml(text)
+    assert back == s and back.accuracy == name
+    assert scene_to_toml(back) == text
+
+
+@pytest.mark.parametrize("data", [{"accuracy": "fast"}, {"accuracy": 2}, {"accuracy": "Draft"},
+                                  {"accuracy": {"level": 2}}, {"accuracy": ["draft"]}])
+def test_bad_value_is_one_line_scene_error(data):
+    with pytest.raises(SceneError) as exc:
+        parse_scene(data, source="s.toml")
+    msg = str(exc.value)
+    assert "\n" not in msg
+    assert msg.startswith("s.toml: accuracy:")
+    for allowed in ('"draft"', '"paper"', '"converged"'):
+        assert allowed in msg
+
+
+def test_bad_value_through_cli_exits_2_with_one_line(tmp_path, capsys):
+    p = tmp_path / "s.toml"
+    p.write_text('accuracy = "fastest"\n')
+    out = tmp_path / "run"
+    assert main(["run", str(p), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "accuracy" in err[0] and '"draft"' in err[0]
+    assert not out.exists()
+
+
+def test_draft_run_end_to_end_and_resume(tmp_path):
+    """A short accuracy = "draft" run completes, records the preset and uses its dt_factor,
+    and a resume (longer t_end) of it is accepted and reproduces the scene."""
+    from capsule_fem.geometry import shortest_edge
+    from capsule_fem.io import read_diagnostics
+    from capsule_fem.model import reference_mesh
+    from capsule_fem.runner import run
+
+    text = ('accuracy = "draft"\n[capsule]\nshape = "sphere"\n[membrane]\nbending_modulus = 0.0\n'
+            '[flow]\ncapillary_number = 0.1\n[time]\nt_end = 0.2\nvolume_correction = true\n'
+            '[output]\ndiagnostics_every = 0.1\nvtk_every = 0.0\ncheckpoint_every = 0.1\n')
+    p = tmp_path / "draft.toml"
+    p.write_text(text)
+    scene = load_scene(p)
+    out = tmp_path / "run"
+    summary = run(scene, out, quiet=True)
+    assert summary["t_final"] == pytest.approx(0.2, abs=1e-12)
+    written = scene_from_toml((out / "scene.toml").read_text())
+    assert written == scene and written.accuracy == "draft"
+    # the step the runner took at t = 0 is dt_factor Ca l_min with the draft dt_factor 0.05
+    # (bending is off, so no bending cap); tolerance: float64 round-off of one product
+    ref = reference_mesh(scene.capsule)
+    d = read_diagnostics(out / "diagnostics.h5")
+    expected = 0.05 * 0.1 * shortest_edge(ref.points, ref.triangles)
+    assert np.asarray(d["dt"])[0] == pytest.approx(expected, rel=1e-12)
+    # the sphere stays a capsule: a small, finite deformation after 0.2 strain units
+    # (D grows at 5 / (2 (2 lambda + 3)) = 0.5 per unit time initially, DESIGN.md section 5,
+    # so D(0.2) < 0.1); a check that the preset's larger step gave a sane run
+    D = np.asarray(d["taylor_deformation"])
+    assert np.all(np.isfinite(D)) and 0.0 < D[-1] < 0.1
+    # resume with a longer t_end (a resumable change) from the same file
+    longer = load_scene(p, overrides=["time.t_end=0.3"])
+    s2 = run(longer, out, resume=True, quiet=True)
+    assert s2["t_final"] == pytest.approx(0.3, abs=1e-12)
+    assert scene_from_toml((out / "scene.toml").read_text()).accuracy == "draft"
