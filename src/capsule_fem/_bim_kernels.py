@@ -36,6 +36,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from ._geometry_kernels import triangle_cross
 from .kernels import stokeslet_dot, stresslet_dot
 
 FOUR_PI = 4.0 * np.pi
@@ -48,11 +49,7 @@ def nodal_geometry(x, tris, w, a):
     a[:] = 0.0
     for t in range(tris.shape[0]):
         i0, i1, i2 = tris[t, 0], tris[t, 1], tris[t, 2]
-        e10 = x[i1, 0] - x[i0, 0]; e11 = x[i1, 1] - x[i0, 1]; e12 = x[i1, 2] - x[i0, 2]
-        e20 = x[i2, 0] - x[i0, 0]; e21 = x[i2, 1] - x[i0, 1]; e22 = x[i2, 2] - x[i0, 2]
-        c0 = e11 * e22 - e12 * e21
-        c1 = e12 * e20 - e10 * e22
-        c2 = e10 * e21 - e11 * e20
+        c0, c1, c2 = triangle_cross(x, i0, i1, i2)
         area3 = 0.5 * np.sqrt(c0 * c0 + c1 * c1 + c2 * c2) / 3.0
         for i in (i0, i1, i2):
             w[i] += area3

@@ -21,6 +21,8 @@ import math
 import numpy as np
 from numba import njit
 
+from ._geometry_kernels import triangle_cross
+
 
 @njit(cache=True, inline="always")
 def _dW_dI(code, params, I1, I2):
@@ -104,15 +106,7 @@ def lumped_areas(x, tri, lumped):
         i0 = tri[t, 0]
         i1 = tri[t, 1]
         i2 = tri[t, 2]
-        ux = x[i1, 0] - x[i0, 0]
-        uy = x[i1, 1] - x[i0, 1]
-        uz = x[i1, 2] - x[i0, 2]
-        vx = x[i2, 0] - x[i0, 0]
-        vy = x[i2, 1] - x[i0, 1]
-        vz = x[i2, 2] - x[i0, 2]
-        cx = uy * vz - uz * vy
-        cy = uz * vx - ux * vz
-        cz = ux * vy - uy * vx
+        cx, cy, cz = triangle_cross(x, i0, i1, i2)
         a3 = 0.5 * math.sqrt(cx * cx + cy * cy + cz * cz) / 3.0
         lumped[i0] += a3
         lumped[i1] += a3

@@ -19,6 +19,8 @@ import math
 import numpy as np
 from numba import njit
 
+from ._geometry_kernels import triangle_cross
+
 # guard_scan result codes
 OK, NON_FINITE, DEGENERATE, FLIPPED, FOLDED = 0, 1, 2, 3, 4
 
@@ -56,15 +58,7 @@ def guard_scan(x, tri, n_old, have_old, n_new, vn, out):
         i0 = tri[t, 0]
         i1 = tri[t, 1]
         i2 = tri[t, 2]
-        ux = x[i1, 0] - x[i0, 0]
-        uy = x[i1, 1] - x[i0, 1]
-        uz = x[i1, 2] - x[i0, 2]
-        wx = x[i2, 0] - x[i0, 0]
-        wy = x[i2, 1] - x[i0, 1]
-        wz = x[i2, 2] - x[i0, 2]
-        cx = uy * wz - uz * wy
-        cy = uz * wx - ux * wz
-        cz = ux * wy - uy * wx
+        cx, cy, cz = triangle_cross(x, i0, i1, i2)
         two_a = math.sqrt(cx * cx + cy * cy + cz * cz)
         if not (two_a > amin):
             amin = two_a
@@ -135,15 +129,10 @@ def remove_volume_flux(x, tri, v, a, out):
         i0 = tri[t, 0]
         i1 = tri[t, 1]
         i2 = tri[t, 2]
-        ux = x[i1, 0] - x[i0, 0]
-        uy = x[i1, 1] - x[i0, 1]
-        uz = x[i1, 2] - x[i0, 2]
-        wx = x[i2, 0] - x[i0, 0]
-        wy = x[i2, 1] - x[i0, 1]
-        wz = x[i2, 2] - x[i0, 2]
-        cx = (uy * wz - uz * wy) / 6.0
-        cy = (uz * wx - ux * wz) / 6.0
-        cz = (ux * wy - uy * wx) / 6.0
+        cx, cy, cz = triangle_cross(x, i0, i1, i2)
+        cx /= 6.0
+        cy /= 6.0
+        cz /= 6.0
         for k in range(3):
             j = tri[t, k]
             a[j, 0] += cx
