@@ -14,6 +14,7 @@ from capsule_fem.laws import Skalak
 from capsule_fem.membrane import Membrane
 
 from _rigid import rigid_fit
+from _fd import minus_energy_gradient
 
 LEVELS = (2, 3, 4)
 
@@ -238,15 +239,7 @@ def test_variational_force_is_minus_energy_gradient(c0):
     mem = Membrane(m, Skalak(10.0), 0.7, c0, bending_force="variational")
     x = deform(m.points)
     F = mem.nodal_forces(x)
-    h = 1e-6
-    G = np.empty_like(x)
-    for i in range(x.shape[0]):
-        for k in range(3):
-            xp = x.copy()
-            xp[i, k] += h
-            xm = x.copy()
-            xm[i, k] -= h
-            G[i, k] = -(mem.energy(xp)["total"] - mem.energy(xm)["total"]) / (2 * h)
+    G = minus_energy_gradient(mem, x, h=1e-6)
     assert np.abs(F - G).max() <= 1e-6 * np.abs(F).max()
 
 

@@ -14,6 +14,8 @@ from capsule_fem.geometry import icosphere, spheroid, surface_area
 from capsule_fem.laws import NeoHookean, Skalak, Tension
 from capsule_fem.membrane import Membrane
 
+from _fd import minus_energy_gradient
+
 LAWS = [Skalak(1.0), Skalak(10.0), NeoHookean(), Tension(1.7)]
 ELASTIC = LAWS[:3]
 
@@ -54,15 +56,7 @@ def test_forces_are_minus_energy_gradient(law):
     mem = Membrane(m, law)
     x = random_shape(m, 7)
     F = mem.nodal_forces(x)
-    h = 1e-6
-    G = np.empty_like(x)
-    for i in range(x.shape[0]):
-        for k in range(3):
-            xp = x.copy()
-            xp[i, k] += h
-            xm = x.copy()
-            xm[i, k] -= h
-            G[i, k] = -(mem.energy(xp)["total"] - mem.energy(xm)["total"]) / (2 * h)
+    G = minus_energy_gradient(mem, x, h=1e-6)
     assert np.abs(F - G).max() <= 1e-6 * np.abs(F).max()
 
 
