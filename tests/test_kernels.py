@@ -208,5 +208,5 @@ def test_fused_single_layer_equals_its_parts(field):
     out -= c[:, None] * sn
     ptr, rt, rc = s._ring
     bk.stokeslet_self_correction(x, mesh.triangles, ptr, rt, rc, f, nu, c, *s._gs, out)
-    bk.near_correction(x, s._near[0], s._near[1], f, nu, c, *s._gn, out)
+    bk.near_correction(x, *s._near, f, nu, c, *s._gn, out)
     assert np.abs(fused - out).max() < 1e-12 * np.abs(out).max()

@@ -182,17 +182,26 @@ def stokeslet_self_correction(x, tris, ptr, ring_tri, ring_corner, f, nu, c, gv,
 
 
 @njit(cache=True)
-def _near_target(i, x, ptr, near_vtx, f, nu, ci, gu, gw):
+def _near_target(i, x, ptr, near_vtx, near_slot, nnptr, nnode, wsub, f, nu, ci, gu, gw):
     """Near-triangle correction of node i for the single layer of the density f - ci nu.
 
     near_vtx[k] = (j0, j1, j2): the k-th near triangle's vertices in CCW order starting at the
     corner nearest the target (chosen once by the caller).  Conical-product Gauss rule on the
     Duffy map x = x_j0 + u (x_j1 - x_j0) + u v (x_j2 - x_j1), Jacobian 2 A u, P1 density,
     minus the vertex rule (A/3) sum_a G(x_a - x_i) . f_a that the point sum gave it.
+
+    The vertex-rule part is merged per node: nnode[nnptr[i]:nnptr[i+1]] are the distinct
+    vertices of i's near triangles, near_slot[k] the positions of triangle k's vertices in that
+    list, and wsub[i, :] (scratch) accumulates sum over i's near triangles holding a node of
+    A_t / 3, so each node costs one Stokeslet instead of one per triangle holding it (~18
+    instead of ~52 per target on an icosphere).
     """
     nq = gu.shape[0]
     s0 = 0.0; s1 = 0.0; s2 = 0.0
     xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+    m0 = nnptr[i]
+    for q in range(nnptr[i + 1] - m0):
+        wsub[i, q] = 0.0
     for k in range(ptr[i], ptr[i + 1]):
         j0 = near_vtx[k, 0]; j1 = near_vtx[k, 1]; j2 = near_vtx[k, 2]
         e10 = x[j1, 0] - x[j0, 0]; e11 = x[j1, 1] - x[j0, 1]; e12 = x[j1, 2] - x[j0, 2]
@@ -220,20 +229,25 @@ def _near_target(i, x, ptr, near_vtx, f, nu, ci, gu, gw):
                 p2 = b0 * q02 + b1 * q12 + b2 * q22
                 g0, g1, g2 = stokeslet_dot(r0, r1, r2, p0, p1, p2)
                 a0 += wgt * g0; a1 += wgt * g1; a2 += wgt * g2
-        v00, v01, v02 = stokeslet_dot(h0, h1, h2, q00, q01, q02)
-        v10, v11, v12 = stokeslet_dot(h0 + e10, h1 + e11, h2 + e12, q10, q11, q12)
-        v20, v21, v22 = stokeslet_dot(h0 + e20, h1 + e21, h2 + e22, q20, q21, q22)
-        s0 += jac * (a0 - (v00 + v10 + v20) / 6.0)
-        s1 += jac * (a1 - (v01 + v11 + v21) / 6.0)
-        s2 += jac * (a2 - (v02 + v12 + v22) / 6.0)
+        s0 += jac * a0; s1 += jac * a1; s2 += jac * a2
+        third = jac / 6.0   # A_t / 3
+        wsub[i, near_slot[k, 0]] += third
+        wsub[i, near_slot[k, 1]] += third
+        wsub[i, near_slot[k, 2]] += third
+    for q in range(nnptr[i + 1] - m0):
+        j = nnode[m0 + q]
+        wq = wsub[i, q]
+        v0, v1, v2 = stokeslet_dot(x[j, 0] - xi0, x[j, 1] - xi1, x[j, 2] - xi2,
+                                   f[j, 0] - ci * nu[j, 0], f[j, 1] - ci * nu[j, 1], f[j, 2] - ci * nu[j, 2])
+        s0 -= wq * v0; s1 -= wq * v1; s2 -= wq * v2
     return s0, s1, s2
 
 
 @njit(cache=True, parallel=True)
-def near_correction(x, ptr, near_vtx, f, nu, c, gu, gw, out):
+def near_correction(x, ptr, near_vtx, near_slot, nnptr, nnode, wsub, f, nu, c, gu, gw, out):
     """out_i += near-triangle correction of the single layer of f - c_i nu (see _near_target)."""
     for i in prange(x.shape[0]):
-        s0, s1, s2 = _near_target(i, x, ptr, near_vtx, f, nu, c[i], gu, gw)
+        s0, s1, s2 = _near_target(i, x, ptr, near_vtx, near_slot, nnptr, nnode, wsub, f, nu, c[i], gu, gw)
         out[i, 0] += s0; out[i, 1] += s1; out[i, 2] += s2
 
 
@@ -282,7 +296,7 @@ def normal_load(f, nu, c):
 
 @njit(cache=True, parallel=True, fastmath=True)
 def single_layer(x, w, a, f, subtract, nu, c, tris, ptr, ring_tri, ring_corner, gv, gw, nptr,
-                 near_vtx, gq, gqw, out):
+                 near_vtx, near_slot, nnptr, nnode, wsub, gq, gqw, out):
     """Fused single layer at the nodes, out_i = S[f - c_i nu](x_i): point sum with weights w,
     self-triangle and near corrections, all of the target's own density f - c_i nu (one
     parallel launch; same arithmetic as stokeslet_sum + the two corrections).
@@ -325,7 +339,7 @@ def single_layer(x, w, a, f, subtract, nu, c, tris, ptr, ring_tri, ring_corner, 
             s1 += g1 * inv + r1 * cc
             s2 += g2 * inv + r2 * cc
         a0, a1, a2 = _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, nu, ci, gv, gw)
-        b0, b1, b2 = _near_target(i, x, nptr, near_vtx, f, nu, ci, gq, gqw)
+        b0, b1, b2 = _near_target(i, x, nptr, near_vtx, near_slot, nnptr, nnode, wsub, f, nu, ci, gq, gqw)
         out[i, 0] = s0 + a0 + b0; out[i, 1] = s1 + a1 + b1; out[i, 2] = s2 + a2 + b2
 
 

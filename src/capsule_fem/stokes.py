@@ -127,6 +127,27 @@ def near_triangles(triangles, points, rings=1):
     return nptr, vtx
 
 
+def near_nodes(nptr, near_vtx):
+    """The distinct vertices of each node's near triangles, for the merged vertex-rule
+    subtraction of _bim_kernels._near_target: (slot (K, 3), node_ptr (N+1,), node (L,),
+    scratch (N, max count)), slot[k] = positions of near triangle k's vertices in its
+    target's node list node[node_ptr[i]:node_ptr[i+1]]."""
+    n = len(nptr) - 1
+    slot = np.zeros(near_vtx.shape, np.int64)
+    lists = []
+    for i in range(n):
+        pos = {}
+        for k in range(nptr[i], nptr[i + 1]):
+            for c in range(3):
+                slot[k, c] = pos.setdefault(int(near_vtx[k, c]), len(pos))
+        lists.append(list(pos))
+    node_ptr = np.zeros(n + 1, np.int64)
+    node_ptr[1:] = np.cumsum([len(l) for l in lists])
+    node = np.array([j for l in lists for j in l], np.int64)
+    scratch = np.zeros((n, max(1, max((len(l) for l in lists), default=1))))
+    return slot, node_ptr, node, scratch
+
+
 def _dot(a, b):
     # einsum rather than BLAS: on 2 cores, OpenBLAS worker threads spinning beside Numba's
     # OpenMP threads made a 0.6 ms solve take 50-100 ms (measured); einsum stays in-thread.
@@ -219,9 +240,11 @@ class StokesSolver:
         n = self.n_points
         self._ring = vertex_rings(self.triangles, n)
         if near_rings > 0:
-            self._near = near_triangles(self.triangles, mesh.points, near_rings)
+            nptr, nvtx = near_triangles(self.triangles, mesh.points, near_rings)
         else:
-            self._near = (np.zeros(n + 1, np.int64), np.zeros((0, 3), np.int64))
+            nptr, nvtx = np.zeros(n + 1, np.int64), np.zeros((0, 3), np.int64)
+        # (ptr, vtx, slot, node_ptr, node, scratch): see _bim_kernels._near_target
+        self._near = (nptr, nvtx) + near_nodes(nptr, nvtx)
         self._gs = gauss_legendre_01(self_order)
         self._gn = gauss_legendre_01(near_order)
         self.tol, self.restart, self.max_iterations = float(tol), int(restart), int(max_iterations)
@@ -260,7 +283,7 @@ class StokesSolver:
         ptr, rt, rc = self._ring
         g, gw = self._gn
         bk.single_layer(x, self._w, self._a, f, self._subtract, self._nu, self._c, self.triangles,
-                        ptr, rt, rc, self._gs[0], self._gs[1], self._near[0], self._near[1], g, gw, out)
+                        ptr, rt, rc, self._gs[0], self._gs[1], *self._near, g, gw, out)
         return out
 
     def _single_layer_fmm(self, x, f):
@@ -279,7 +302,7 @@ class StokesSolver:
         out = np.ascontiguousarray(out)
         ptr, rt, rc = self._ring
         bk.stokeslet_self_correction(x, self.triangles, ptr, rt, rc, f, nu, c, self._gs[0], self._gs[1], out)
-        bk.near_correction(x, self._near[0], self._near[1], f, nu, c, self._gn[0], self._gn[1], out)
+        bk.near_correction(x, *self._near, f, nu, c, self._gn[0], self._gn[1], out)
         return out
 
     def _stresslet_fmm(self, x, q, flux):
