@@ -120,10 +120,6 @@ class Case:
         except (CheckpointError, OSError, KeyError, ValueError):
             return 0.0
 
-    def origin(self) -> float:
-        """Time from which t_min and t_max count (0; kept for logs of older versions)."""
-        return float(self.log().get("origin", 0.0))
-
     def command(self, t_end: float, resume: bool) -> list[str]:
         cmd = capsule_fem_command() + ["run", str(self.scene), "--out", str(self.out), "--quiet",
                                        "--set", f"time.t_end={t_end:g}"]
@@ -154,22 +150,20 @@ class Case:
         status, note = "running", ""
         if self.restart_from is not None and not (self.restart_from / "checkpoint.npz").is_file():
             return row(self, None, "no source run", f"{self.restart_from} has no checkpoint")
-        origin = self.origin()
         a = self.analyze()[0] if (self.out / "diagnostics.h5").is_file() else None
         while True:
             t_now = self.reached()
-            elapsed = t_now - origin
-            if a is not None and a["settled"] and elapsed >= o.t_min - 1e-9:
+            if a is not None and a["settled"] and t_now >= o.t_min - 1e-9:
                 status = "settled"
                 break
-            if elapsed >= o.t_max - 1e-9:
+            if t_now >= o.t_max - 1e-9:
                 status = "not settled by t_max"
                 break
             if o.analyze_only:
                 status = "analysed only"
                 break
             resume = t_now > 0
-            target = origin + min(o.t_max, max(o.t_min, elapsed + o.chunk) if elapsed > 0 else o.t_min)
+            target = min(o.t_max, max(o.t_min, t_now + o.chunk) if t_now > 0 else o.t_min)
             cmd = self.command(target, resume)
             if o.dry_run:
                 print(" ".join(cmd))
