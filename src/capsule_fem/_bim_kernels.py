@@ -78,24 +78,30 @@ def stokeslet_sum(x, g, out):
         out[i, 0] = s0; out[i, 1] = s1; out[i, 2] = s2
 
 
+@njit(cache=True, inline="always", fastmath=True)
+def _stresslet_target(i, x, a, q):
+    """sum_{j != i} (q_j - q_i) . T(x_j - x_i) . a_j at node i, q (N, 3): one row of the
+    vertex-rule double layer (shared by stresslet_sum and the matrix-free GMRES operator)."""
+    xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+    qi0 = q[i, 0]; qi1 = q[i, 1]; qi2 = q[i, 2]
+    s0 = 0.0; s1 = 0.0; s2 = 0.0
+    for j in range(x.shape[0]):
+        r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
+        d2 = r0 * r0 + r1 * r1 + r2 * r2
+        inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
+        inv = inv * (d2 != 0.0)
+        inv2 = inv * inv
+        c = (-6.0 * ((q[j, 0] - qi0) * r0 + (q[j, 1] - qi1) * r1 + (q[j, 2] - qi2) * r2)
+             * (r0 * a[j, 0] + r1 * a[j, 1] + r2 * a[j, 2]) * inv * inv2 * inv2)
+        s0 += r0 * c; s1 += r1 * c; s2 += r2 * c
+    return s0, s1, s2
+
+
 @njit(cache=True, parallel=True, fastmath=True)
 def stresslet_sum(x, a, q, out):
     """out_i = sum_{j != i} (q_j - q_i) . T(x_j - x_i) . a_j   (vertex rule of K[q])."""
-    n = x.shape[0]
-    for i in prange(n):
-        xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
-        qi0 = q[i, 0]; qi1 = q[i, 1]; qi2 = q[i, 2]
-        s0 = 0.0; s1 = 0.0; s2 = 0.0
-        for j in range(n):
-            r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
-            d2 = r0 * r0 + r1 * r1 + r2 * r2
-            inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
-            inv = inv * (d2 != 0.0)
-            inv2 = inv * inv
-            c = (-6.0 * ((q[j, 0] - qi0) * r0 + (q[j, 1] - qi1) * r1 + (q[j, 2] - qi2) * r2)
-                 * (r0 * a[j, 0] + r1 * a[j, 1] + r2 * a[j, 2]) * inv * inv2 * inv2)
-            s0 += r0 * c; s1 += r1 * c; s2 += r2 * c
-        out[i, 0] = s0; out[i, 1] = s1; out[i, 2] = s2
+    for i in prange(x.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = _stresslet_target(i, x, a, q)
 
 
 @njit(cache=True, parallel=True, fastmath=True)
@@ -428,21 +434,10 @@ def _deflated_apply(dense, mat, x, a3, a, nv, w, V, kappa, u, ku, out):
                 acc += mat[i, j] * u[j]
             ku[i] = acc
     else:
+        q = u.reshape((n, 3))   # views of the flat (3N,) vectors
+        kq = ku.reshape((n, 3))
         for i in prange(n):
-            xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
-            qi0 = u[3 * i]; qi1 = u[3 * i + 1]; qi2 = u[3 * i + 2]
-            s0 = 0.0; s1 = 0.0; s2 = 0.0
-            for j in range(n):
-                r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
-                d2 = r0 * r0 + r1 * r1 + r2 * r2
-                inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
-                inv = inv * (d2 != 0.0)
-                inv2 = inv * inv
-                c = (-6.0 * ((u[3 * j] - qi0) * r0 + (u[3 * j + 1] - qi1) * r1
-                             + (u[3 * j + 2] - qi2) * r2)
-                     * (r0 * a3[j, 0] + r1 * a3[j, 1] + r2 * a3[j, 2]) * inv * inv2 * inv2)
-                s0 += r0 * c; s1 += r1 * c; s2 += r2 * c
-            ku[3 * i] = s0; ku[3 * i + 1] = s1; ku[3 * i + 2] = s2
+            kq[i, 0], kq[i, 1], kq[i, 2] = _stresslet_target(i, x, a3, q)
     deflated_operator(ku, u, a, nv, w, V, kappa, out)
 
 
