@@ -27,7 +27,7 @@ def probe(level, ca, kb, f, b, lam=1.0, nsteps=700):
     m = build_model(parse_scene(d))
     x, t, vs, ratios = m.initial_state(), 0.0, [], []
     integ = dyn.AB2()
-    integ._watch_oscillation = lambda v, t: None  # measure, do not stop
+    integ._watch_oscillation = lambda *args: None  # measure, do not stop
     def vel(x, t):
         v = m.state_velocity(x, t)
         vs.append(v)

@@ -301,3 +301,19 @@ def test_surface_interpolation_exact_for_linear_fields(sphere):
     vals = x @ np.array([[1.0, 2.0], [0.5, -1.0], [3.0, 0.0]])  # a linear field
     assert np.allclose(interpolate_on_surface(x, tri, vals, q),
                        q @ np.array([[1.0, 2.0], [0.5, -1.0], [3.0, 0.0]]), atol=1e-12)
+
+
+def test_linear_flows_are_the_gradient_applied_to_the_points():
+    # u_i = L_ij x_j (flows.py docstring): simple shear (y, 0, 0) and planar extension
+    # (x, -y, 0) by definition, and a general traceless L against the matrix product, for
+    # contiguous points, a strided view and a single point (float64 round-off: 1e-15)
+    from capsule_fem.flows import LinearFlow, PlanarExtension, SimpleShear
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(40, 3))
+    np.testing.assert_array_equal(SimpleShear(2.0).velocity(x), np.stack([2.0 * x[:, 1], 0 * x[:, 0], 0 * x[:, 0]], 1))
+    np.testing.assert_array_equal(PlanarExtension(0.5).velocity(x), np.stack([0.5 * x[:, 0], -0.5 * x[:, 1], 0 * x[:, 0]], 1))
+    L = rng.normal(size=(3, 3))
+    L -= np.trace(L) / 3 * np.eye(3)
+    flow = LinearFlow(L)
+    for pts in (x, x[::3], x[0]):
+        assert np.abs(flow.velocity(pts) - pts @ L.T).max() < 1e-15 * 10

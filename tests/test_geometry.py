@@ -57,6 +57,26 @@ def test_second_moment_exact_for_polyhedron_cube():
     assert g.shortest_edge(p, t) == pytest.approx(1.0)
 
 
+def test_solid_moments_exact_for_a_shifted_box_and_gyration_of_a_parallelepiped():
+    # A box [1, 3] x [-2, 0] x [0.5, 1] (cube above, scaled and moved away from the
+    # origin): V = 2 * 2 * 0.5, centroid (2, -1, 0.75), Int x x^T dV about the origin and the
+    # gyration tensor diag(w^2)/12 (w the edge lengths) are exact for a polyhedron; the
+    # compiled sums must give them to float64 round-off (1e-13 on O(1)-O(10) values).
+    p = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
+    t = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4],
+                  [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]])
+    w, lo = np.array([2.0, 2.0, 0.5]), np.array([1.0, -2.0, 0.5])
+    q = lo + p * w
+    c = lo + 0.5 * w
+    vol = np.prod(w)
+    assert abs(g.enclosed_volume(q, t) - vol) < 1e-13
+    assert np.abs(g.volume_centroid(q, t) - c).max() < 1e-13
+    about_origin = vol * (np.outer(c, c) + np.diag(w ** 2) / 12.0)
+    assert np.abs(g.second_moment(q, t) - about_origin).max() < 1e-13
+    assert np.abs(g.second_moment(q, t, origin=c) - vol * np.diag(w ** 2) / 12.0).max() < 1e-13
+    assert np.abs(g.gyration_tensor(q, t) - np.diag(w ** 2) / 12.0).max() < 1e-13
+
+
 def test_normals_point_outward():
     m = g.icosphere(3)
     n = g.triangle_normals(m.points, m.triangles)

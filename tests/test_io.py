@@ -56,6 +56,56 @@ def test_diagnostics_rejects_changed_keys(tmp_path):
             d.append(rec)
 
 
+def test_buffered_diagnostics_write_in_blocks_on_flush_and_close(tmp_path):
+    # flush_every_s > 0 (the runner's setting): rows wait in memory until the interval has
+    # passed, flush(), truncate_after() or close(); n_rows counts them all; the file then
+    # holds exactly what per-row writing would (float64: bitwise).
+    path = tmp_path / "d.h5"
+    d = DiagnosticsFile(path, flush_every_s=3600.0)
+    for i in range(5):
+        d.append(record(i))
+    assert d.n_rows == 5
+    assert read_diagnostics(path)["t"].shape == (0,)      # nothing written yet (SWMR read)
+    d.flush()
+    np.testing.assert_array_equal(read_diagnostics(path)["t"], [0.05 * i for i in range(5)])
+    for i in range(5, 8):
+        d.append(record(i))
+    with pytest.raises(ValueError, match="markers"):      # a bad row is refused at once
+        d.append({**record(8), "markers": np.zeros((2, 3))})
+    assert d.n_rows == 8
+    d.close()
+    buffered = read_diagnostics(path)
+    with DiagnosticsFile(tmp_path / "ref.h5") as ref:
+        for i in range(8):
+            ref.append(record(i))
+    direct = read_diagnostics(tmp_path / "ref.h5")
+    assert set(buffered) == set(direct)
+    for k in direct:
+        np.testing.assert_array_equal(buffered[k], direct[k])
+    # truncate_after flushes first: pending rows take part in the cut
+    d = DiagnosticsFile(path, "a", flush_every_s=3600.0)
+    for i in range(8, 11):
+        d.append(record(i))
+    assert d.truncate_after(0.05 * 9 + 1e-9) == 10
+    d.close()
+    np.testing.assert_array_equal(read_diagnostics(path)["t"], [0.05 * i for i in range(10)])
+
+
+def test_vtk_listing_deferred_until_sync(tmp_path):
+    # list_every_s > 0: frames are written at once but listed in the collection on sync()
+    m = icosphere(0)
+    s = VTKSeries(tmp_path, "capsule", list_every_s=3600.0)
+    s.write(0.0, m.points, m.triangles)     # first frame: listed (interval counts from creation)
+    for t in (1.0, 2.0):
+        s.write(t, m.points, m.triangles)
+    assert (tmp_path / "capsule_000002.vtp").exists()
+    assert s.times == [0.0, 1.0, 2.0]
+    listed = pvd_times(tmp_path / "capsule.pvd") if (tmp_path / "capsule.pvd").exists() else []
+    assert listed in ([], [0.0])
+    s.sync()
+    assert pvd_times(tmp_path / "capsule.pvd") == [0.0, 1.0, 2.0]
+
+
 def test_truncate_and_resume_leave_no_duplicate_times(tmp_path):
     path = tmp_path / "d.h5"
     with DiagnosticsFile(path) as d:

@@ -184,15 +184,18 @@ def test_duffy_rule_integrates_inverse_distance_exactly():
     assert errs[1] < errs[0] / 1e4   # spectral convergence, not a lucky value
 
 
-@pytest.mark.parametrize("field", ["unit", "lumped", None])
-def test_fused_single_layer_equals_its_parts(field):
+@pytest.mark.parametrize("field,near_rings", [("unit", 1), ("lumped", 1), (None, 1), ("unit", 0),
+                                              ("unit", 2)])
+def test_fused_single_layer_equals_its_parts(field, near_rings):
     # The solver's fused kernel = point sum + self correction + near correction, all of the
-    # target's density f - c_i nu; the point sum of that density is S_point[f] - c_i S_point[nu]
-    # (same arithmetic, different loop structure; fastmath reassociation -> 1e-12 relative).
+    # target's density f - c_i nu; the point sum of that density is S_point[f] - c_i S_point[nu].
+    # The fused kernel leaves the target's 1-ring out of its point sum and out of the
+    # corrections' vertex-rule subtraction (near_rings >= 1), the parts below keep both: the
+    # same sum regrouped, so equal to round-off (fastmath reassociation -> 1e-12 relative).
     mesh = spheroid(1.5, 2)
     x = mesh.points + 0.01 * RNG.normal(size=mesh.points.shape)
     f = RNG.normal(size=x.shape)
-    s = StokesSolver(mesh, normal_subtraction=field)
+    s = StokesSolver(mesh, normal_subtraction=field, near_rings=near_rings)
     fused = s.single_layer(x, f) * 8 * np.pi
     w, a = np.zeros(len(x)), np.zeros((len(x), 3))
     bk.nodal_geometry(x, mesh.triangles, w, a)
@@ -208,5 +211,6 @@ def test_fused_single_layer_equals_its_parts(field):
     out -= c[:, None] * sn
     ptr, rt, rc = s._ring
     bk.stokeslet_self_correction(x, mesh.triangles, ptr, rt, rc, f, nu, c, *s._gs, out)
-    bk.near_correction(x, *s._near, f, nu, c, *s._gn, out)
+    bk.near_points(x, mesh.triangles, f, nu, *s._gn, *s._near[7:])
+    bk.near_correction(x, *s._near, len(s._gn[0]) ** 2, f, nu, c, out)
     assert np.abs(fused - out).max() < 1e-12 * np.abs(out).max()

@@ -122,3 +122,28 @@ def test_bad_inputs_raise():
         rh.stress_components(np.zeros((5, 3)))
     with pytest.raises(ValueError):
         rh.interval_means([0.0, 1.0, 2.0], [0.0, 1.0, 2.0], [0.5, 3.0])
+
+
+def test_particle_stress_sums_equal_the_p1_formula_term_by_term():
+    # analysis.particle_stress (compiled) against the docstring's formula written out with
+    # numpy: A/12 [sum_a f_a x_a^T + (sum f)(sum x)^T] + (lambda - 1) A (mean u n^T + n mean u^T),
+    # over V; random loads and velocities on a perturbed AR-2 spheroid (round-off: 1e-13).
+    from capsule_fem.analysis import particle_stress
+    from capsule_fem.geometry import enclosed_volume, spheroid, volume_centroid
+    rng = np.random.default_rng(11)
+    m = spheroid(2.0, 2)
+    x = m.points + 0.02 * rng.normal(size=m.points.shape) + np.array([0.3, -0.2, 0.1])
+    f, u = rng.normal(size=x.shape), rng.normal(size=x.shape)
+    tri = m.triangles
+    c = np.cross(x[tri[:, 1]] - x[tri[:, 0]], x[tri[:, 2]] - x[tri[:, 0]])
+    area = 0.5 * np.linalg.norm(c, axis=1)
+    n = c / (2 * area[:, None])
+    xr = x - volume_centroid(x, tri)
+    fa, xa = -f[tri], xr[tri]
+    ref = (np.einsum("t,tai,taj->ij", area, fa, xa)
+           + np.einsum("t,ti,tj->ij", area, fa.sum(1), xa.sum(1))) / 12.0
+    un = np.einsum("t,ti,tj->ij", area, u[tri].mean(1), n)
+    for lam in (1.0, 0.2, 5.0):
+        want = (ref + (lam - 1.0) * (un + un.T)) / enclosed_volume(x, tri)
+        got = particle_stress(x, tri, f, u, lam)
+        assert np.abs(got - want).max() < 1e-13 * np.abs(want).max()

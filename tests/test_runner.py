@@ -81,6 +81,37 @@ def test_model_has_only_needed_terms():
 
 
 # ----------------------------------------------------------------------------- outputs
+@pytest.mark.parametrize("lam", [1.0, 5.0])
+def test_observing_a_state_does_not_change_the_next_step(lam):
+    # Model.observe (what diagnostics and VTK call) leaves the solver's GMRES warm start as
+    # it was and hands its result to the step that starts at the same state: the step's
+    # (f, u) and the warm start after it must be bitwise those of an unobserved step
+    # (same solve from the same warm start), else a run's states would depend on its records.
+    def model_after_steps():
+        m = build_model(_scene(flow__viscosity_ratio=lam))
+        x = m.initial_state()
+        for k in range(3):      # build up a two-solution warm start
+            x = x + 1e-3 * m.velocity(x, 0.0)
+        return m, x
+    plain, x = model_after_steps()
+    f0, u0 = plain.load_and_velocity(x, 0.0)
+    observed, x1 = model_after_steps()
+    np.testing.assert_array_equal(x, x1)
+    w_before = observed.solver_state()
+    fo, uo = observed.observe(x, 0.0)
+    w_after_observe = observed.solver_state()
+    assert (w_before is None and w_after_observe is None) or np.array_equal(w_before, w_after_observe)
+    np.testing.assert_array_equal(observed.observe(x, 0.0)[1], uo)      # second observer: same
+    f1, u1 = observed.load_and_velocity(x, 0.0)
+    for a, b in ((f1, f0), (u1, u0), (uo, u0), (fo, f0)):
+        np.testing.assert_array_equal(a, b)
+    if lam != 1.0:
+        np.testing.assert_array_equal(observed.solver_state(), plain.solver_state())
+    # a different state is solved afresh
+    x2 = x + 1e-3 * u0
+    np.testing.assert_array_equal(observed.load_and_velocity(x2, 0.0)[1], plain.load_and_velocity(x2, 0.0)[1])
+
+
 def test_run_writes_readable_outputs(reference_run):
     out, summary = reference_run
     for name in ("scene.toml", "diagnostics.h5", "checkpoint.npz", "summary.json", "vtk/capsule.pvd",

@@ -26,6 +26,21 @@ def test_volume_flux_kernel_equals_numpy():
     assert np.abs(out - ref).max() <= 1e-12 * np.abs(ref).max()
 
 
+def test_ab2_advance_is_bitwise_the_numpy_expression():
+    # same operations in the same order (no fastmath): bitwise equal, so a run's states do
+    # not depend on which path took the step
+    x, v, vp = (RNG_AB2.normal(size=(50, 3)) for _ in range(3))
+    dt, b0, b1 = 1.7e-3, 1.3, -0.3
+    x_new, dv = np.empty(150), np.empty(150)
+    dmax, vmax = sk.ab2_advance(x.reshape(-1), v.reshape(-1), vp.reshape(-1), dt, b0, b1, x_new, dv)
+    np.testing.assert_array_equal(x_new.reshape(50, 3), x + dt * (b0 * v + b1 * vp))
+    np.testing.assert_array_equal(dv.reshape(50, 3), v - vp)
+    assert dmax == np.abs(v - vp).max() and vmax == np.abs(v).max()
+
+
+RNG_AB2 = np.random.default_rng(7)
+
+
 def test_shortest_edge_kernel_equals_numpy():
     m, x = _mesh()
     e = edges(m.triangles)

@@ -131,9 +131,10 @@ def stresslet_matrix(x, a, mat):
 
 
 @njit(cache=True)
-def _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, nu, ci, gv, gw):
+def _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, nu, ci, gv, gw, vertex_rule):
     """Self-triangle correction of node i for the density f - ci nu (see
-    stokeslet_self_correction)."""
+    stokeslet_self_correction); vertex_rule = False leaves out the vertex-rule subtraction
+    (the fused single layer, whose point sum skips the target's 1-ring instead)."""
     nq = gv.shape[0]
     s0 = 0.0; s1 = 0.0; s2 = 0.0
     # density at the target vertex (its normal part is removed when ci is the target's
@@ -163,11 +164,11 @@ def _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, nu, ci, gv, gw):
             p2 = q02 + (1.0 - v) * q12 + v * q22
             g0, g1, g2 = stokeslet_dot(d0, d1, d2, p0, p1, p2)
             a0 += gw[m] * g0; a1 += gw[m] * g1; a2 += gw[m] * g2
-        v10, v11, v12 = stokeslet_dot(e10, e11, e12, q10, q11, q12)
-        v20, v21, v22 = stokeslet_dot(e20, e21, e22, q20, q21, q22)
-        s0 += area * (a0 - (v10 + v20) / 3.0)
-        s1 += area * (a1 - (v11 + v21) / 3.0)
-        s2 += area * (a2 - (v12 + v22) / 3.0)
+        if vertex_rule:
+            v10, v11, v12 = stokeslet_dot(e10, e11, e12, q10, q11, q12)
+            v20, v21, v22 = stokeslet_dot(e20, e21, e22, q20, q21, q22)
+            a0 -= (v10 + v20) / 3.0; a1 -= (v11 + v21) / 3.0; a2 -= (v12 + v22) / 3.0
+        s0 += area * a0; s1 += area * a1; s2 += area * a2
     return s0, s1, s2
 
 
@@ -183,64 +184,104 @@ def stokeslet_self_correction(x, tris, ptr, ring_tri, ring_corner, f, nu, c, gv,
     d(v) = (1 - v)(x_1 - x_i) + v (x_2 - x_i)  (G is homogeneous of degree -1).
     """
     for i in prange(x.shape[0]):
-        s0, s1, s2 = _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, nu, c[i], gv, gw)
+        s0, s1, s2 = _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, nu, c[i], gv, gw, True)
         out[i, 0] += s0; out[i, 1] += s1; out[i, 2] += s2
 
 
-@njit(cache=True)
-def _near_target(i, x, ptr, near_vtx, near_slot, nnptr, nnode, wsub, f, nu, ci, gu, gw):
+@njit(cache=True, fastmath=True)
+def near_points(x, tris, f, nu, gu, gw, area3, P):
+    """Quadrature points of every (triangle, starting corner) pair for the near correction:
+    the conical-product Gauss rule on the Duffy map from corner c, x = x_j0 + u (x_j1 - x_j0)
+    + u v (x_j2 - x_j1) (j0 = tris[t, c], CCW), Jacobian 2 A u.  Row p = (3 t + c) nq^2 +
+    mu nq + mv of P (3 M nq^2, 9) holds the point (columns 0-2), w_p f(x_p) (3-5) and
+    w_p nu(x_p) (6-8), w_p the rule's weight times the Jacobian and f, nu the P1
+    interpolants; area3[t] = A_t / 3.  These do not depend on the target, so they are made once
+    per call instead of once per (target, triangle).  Serial: O(M), a few per cent of the
+    single layer at 162 nodes, and a nested parallel launch costs more than it saves."""
+    nq = gu.shape[0]
+    nq2 = nq * nq
+    if P.shape[0] == 0:   # no near triangles (near_rings = 0)
+        return
+    if P.shape[0] != 3 * tris.shape[0] * nq2 or P.shape[1] != 9 or area3.shape[0] != tris.shape[0]:
+        raise ValueError("near_points: P must be (3 M nq^2, 9) and area3 (M,)")
+    # the rule on the reference triangle: barycentric b1, b2 and weight / (2 A) per point
+    B1 = np.empty(nq2); B2 = np.empty(nq2); W = np.empty(nq2)
+    for mu in range(nq):
+        for mv in range(nq):
+            k = mu * nq + mv
+            B1[k] = gu[mu] * (1.0 - gu[mv]); B2[k] = gu[mu] * gu[mv]; W[k] = gw[mu] * gw[mv] * gu[mu]
+    for t in range(tris.shape[0]):
+        for c in range(3):
+            j0 = tris[t, c]; j1 = tris[t, (c + 1) % 3]; j2 = tris[t, (c + 2) % 3]
+            x00 = x[j0, 0]; x01 = x[j0, 1]; x02 = x[j0, 2]
+            e10 = x[j1, 0] - x00; e11 = x[j1, 1] - x01; e12 = x[j1, 2] - x02
+            e20 = x[j2, 0] - x00; e21 = x[j2, 1] - x01; e22 = x[j2, 2] - x02
+            c0 = e11 * e22 - e12 * e21
+            c1 = e12 * e20 - e10 * e22
+            c2 = e10 * e21 - e11 * e20
+            jac = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)  # 2 A
+            if c == 0:
+                area3[t] = jac / 6.0
+            f00 = f[j0, 0]; f01 = f[j0, 1]; f02 = f[j0, 2]
+            g10 = f[j1, 0] - f00; g11 = f[j1, 1] - f01; g12 = f[j1, 2] - f02
+            g20 = f[j2, 0] - f00; g21 = f[j2, 1] - f01; g22 = f[j2, 2] - f02
+            n00 = nu[j0, 0]; n01 = nu[j0, 1]; n02 = nu[j0, 2]
+            m10 = nu[j1, 0] - n00; m11 = nu[j1, 1] - n01; m12 = nu[j1, 2] - n02
+            m20 = nu[j2, 0] - n00; m21 = nu[j2, 1] - n01; m22 = nu[j2, 2] - n02
+            base = (3 * t + c) * nq2
+            for k in range(nq2):
+                p = base + k
+                b1 = B1[k]; b2 = B2[k]; wgt = jac * W[k]
+                P[p, 0] = x00 + b1 * e10 + b2 * e20
+                P[p, 1] = x01 + b1 * e11 + b2 * e21
+                P[p, 2] = x02 + b1 * e12 + b2 * e22
+                P[p, 3] = wgt * (f00 + b1 * g10 + b2 * g20)
+                P[p, 4] = wgt * (f01 + b1 * g11 + b2 * g21)
+                P[p, 5] = wgt * (f02 + b1 * g12 + b2 * g22)
+                P[p, 6] = wgt * (n00 + b1 * m10 + b2 * m20)
+                P[p, 7] = wgt * (n01 + b1 * m11 + b2 * m21)
+                P[p, 8] = wgt * (n02 + b1 * m12 + b2 * m22)
+
+
+@njit(cache=True, fastmath=True)
+def _near_target(i, x, ptr, near_tc, near_slot, nnptr, nnode, ring1, wsub, area3, P, nq2, f, nu, ci,
+                 skip_ring1):
     """Near-triangle correction of node i for the single layer of the density f - ci nu.
 
-    near_vtx[k] = (j0, j1, j2): the k-th near triangle's vertices in CCW order starting at the
-    corner nearest the target (chosen once by the caller).  Conical-product Gauss rule on the
-    Duffy map x = x_j0 + u (x_j1 - x_j0) + u v (x_j2 - x_j1), Jacobian 2 A u, P1 density,
-    minus the vertex rule (A/3) sum_a G(x_a - x_i) . f_a that the point sum gave it.
+    near_tc[k] = 3 t + c: the k-th near triangle t of node i and the corner c nearest the
+    target (chosen once by the caller), whose Duffy map from that corner gives the rule's
+    points in P (see near_points; the density at a point is P[p, 3:6] - ci P[p, 6:9]), minus
+    the vertex rule (A/3) sum_a G(x_a - x_i) . f_a that the point sum gave the triangle.
 
     The vertex-rule part is merged per node: nnode[nnptr[i]:nnptr[i+1]] are the distinct
     vertices of i's near triangles, near_slot[k] the positions of triangle k's vertices in that
     list, and wsub[i, :] (scratch) accumulates sum over i's near triangles holding a node of
     A_t / 3, so each node costs one Stokeslet instead of one per triangle holding it (~18
-    instead of ~52 per target on an icosphere).
+    instead of ~52 per target on an icosphere).  skip_ring1: leave out the nodes flagged in
+    ring1 (the target's 1-ring neighbours: all their triangles are the target's self or near
+    triangles, so their vertex-rule weight is their whole lumped area, and the fused single
+    layer leaves them out of its point sum instead).
     """
-    nq = gu.shape[0]
     s0 = 0.0; s1 = 0.0; s2 = 0.0
     xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
     m0 = nnptr[i]
     for q in range(nnptr[i + 1] - m0):
         wsub[i, q] = 0.0
     for k in range(ptr[i], ptr[i + 1]):
-        j0 = near_vtx[k, 0]; j1 = near_vtx[k, 1]; j2 = near_vtx[k, 2]
-        e10 = x[j1, 0] - x[j0, 0]; e11 = x[j1, 1] - x[j0, 1]; e12 = x[j1, 2] - x[j0, 2]
-        e20 = x[j2, 0] - x[j0, 0]; e21 = x[j2, 1] - x[j0, 1]; e22 = x[j2, 2] - x[j0, 2]
-        c0 = e11 * e22 - e12 * e21
-        c1 = e12 * e20 - e10 * e22
-        c2 = e10 * e21 - e11 * e20
-        jac = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)  # 2 A
-        h0 = x[j0, 0] - xi0; h1 = x[j0, 1] - xi1; h2 = x[j0, 2] - xi2
-        q00 = f[j0, 0] - ci * nu[j0, 0]; q01 = f[j0, 1] - ci * nu[j0, 1]; q02 = f[j0, 2] - ci * nu[j0, 2]
-        q10 = f[j1, 0] - ci * nu[j1, 0]; q11 = f[j1, 1] - ci * nu[j1, 1]; q12 = f[j1, 2] - ci * nu[j1, 2]
-        q20 = f[j2, 0] - ci * nu[j2, 0]; q21 = f[j2, 1] - ci * nu[j2, 1]; q22 = f[j2, 2] - ci * nu[j2, 2]
-        a0 = 0.0; a1 = 0.0; a2 = 0.0
-        for mu in range(nq):
-            u = gu[mu]
-            for mv in range(nq):
-                v = gu[mv]
-                wgt = gw[mu] * gw[mv] * u
-                b1 = u * (1.0 - v); b2 = u * v; b0 = 1.0 - u
-                r0 = h0 + b1 * e10 + b2 * e20
-                r1 = h1 + b1 * e11 + b2 * e21
-                r2 = h2 + b1 * e12 + b2 * e22
-                p0 = b0 * q00 + b1 * q10 + b2 * q20
-                p1 = b0 * q01 + b1 * q11 + b2 * q21
-                p2 = b0 * q02 + b1 * q12 + b2 * q22
-                g0, g1, g2 = stokeslet_dot(r0, r1, r2, p0, p1, p2)
-                a0 += wgt * g0; a1 += wgt * g1; a2 += wgt * g2
-        s0 += jac * a0; s1 += jac * a1; s2 += jac * a2
-        third = jac / 6.0   # A_t / 3
+        tc = near_tc[k]
+        base = tc * nq2
+        for p in range(base, base + nq2):
+            v0, v1, v2 = stokeslet_dot(P[p, 0] - xi0, P[p, 1] - xi1, P[p, 2] - xi2,
+                                       P[p, 3] - ci * P[p, 6], P[p, 4] - ci * P[p, 7],
+                                       P[p, 5] - ci * P[p, 8])
+            s0 += v0; s1 += v1; s2 += v2
+        third = area3[tc // 3]
         wsub[i, near_slot[k, 0]] += third
         wsub[i, near_slot[k, 1]] += third
         wsub[i, near_slot[k, 2]] += third
     for q in range(nnptr[i + 1] - m0):
+        if skip_ring1 and ring1[m0 + q]:
+            continue
         j = nnode[m0 + q]
         wq = wsub[i, q]
         v0, v1, v2 = stokeslet_dot(x[j, 0] - xi0, x[j, 1] - xi1, x[j, 2] - xi2,
@@ -250,10 +291,12 @@ def _near_target(i, x, ptr, near_vtx, near_slot, nnptr, nnode, wsub, f, nu, ci, 
 
 
 @njit(cache=True, parallel=True)
-def near_correction(x, ptr, near_vtx, near_slot, nnptr, nnode, wsub, f, nu, c, gu, gw, out):
-    """out_i += near-triangle correction of the single layer of f - c_i nu (see _near_target)."""
+def near_correction(x, ptr, near_tc, near_slot, nnptr, nnode, ring1, wsub, area3, P, nq2, f, nu, c, out):
+    """out_i += near-triangle correction of the single layer of f - c_i nu (see _near_target;
+    P, area3 from near_points of the same f and nu)."""
     for i in prange(x.shape[0]):
-        s0, s1, s2 = _near_target(i, x, ptr, near_vtx, near_slot, nnptr, nnode, wsub, f, nu, c[i], gu, gw)
+        s0, s1, s2 = _near_target(i, x, ptr, near_tc, near_slot, nnptr, nnode, ring1, wsub, area3, P,
+                                  nq2, f, nu, c[i], False)
         out[i, 0] += s0; out[i, 1] += s1; out[i, 2] += s2
 
 
@@ -300,9 +343,27 @@ def normal_load(f, nu, c):
                 / (nu[i, 0] * nu[i, 0] + nu[i, 1] * nu[i, 1] + nu[i, 2] * nu[i, 2]))
 
 
+@njit(cache=True, inline="always", fastmath=True)
+def _point_sum(x, wf, wn, xi0, xi1, xi2, ci, j0, j1):
+    """sum_{j0 <= j < j1} G(x_j - x_i) . (wf_j - ci wn_j)  (no coincident node in the range)."""
+    s0 = 0.0; s1 = 0.0; s2 = 0.0
+    for j in range(j0, j1):
+        r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
+        inv = 1.0 / np.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+        g0 = wf[j, 0] - ci * wn[j, 0]
+        g1 = wf[j, 1] - ci * wn[j, 1]
+        g2 = wf[j, 2] - ci * wn[j, 2]
+        cc = (r0 * g0 + r1 * g1 + r2 * g2) * inv * inv * inv
+        s0 += g0 * inv + r0 * cc
+        s1 += g1 * inv + r1 * cc
+        s2 += g2 * inv + r2 * cc
+    return s0, s1, s2
+
+
 @njit(cache=True, parallel=True, fastmath=True)
 def single_layer(x, w, a, f, subtract, nu, c, tris, ptr, ring_tri, ring_corner, gv, gw, nptr,
-                 near_vtx, near_slot, nnptr, nnode, wsub, gq, gqw, out):
+                 near_tc, near_slot, nnptr, nnode, ring1, wsub, area3, P, gq, gqw, skip_ptr, skip,
+                 ring_skipped, out):
     """Fused single layer at the nodes, out_i = S[f - c_i nu](x_i): point sum with weights w,
     self-triangle and near corrections, all of the target's own density f - c_i nu (one
     parallel launch; same arithmetic as stokeslet_sum + the two corrections).
@@ -328,24 +389,28 @@ def single_layer(x, w, a, f, subtract, nu, c, tris, ptr, ring_tri, ring_corner, 
         for k in range(3):
             wf[j, k] = w[j] * f[j, k]
             wn[j, k] = w[j] * nu[j, k]
+    if near_tc.shape[0] > 0:
+        near_points(x, tris, f, nu, gq, gqw, area3, P)
+    nq2 = gq.shape[0] * gq.shape[0]
     for i in prange(n):
         xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
         ci = c[i]
         s0 = 0.0; s1 = 0.0; s2 = 0.0
-        for j in range(n):
-            r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
-            d2 = r0 * r0 + r1 * r1 + r2 * r2
-            inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
-            inv = inv * (d2 != 0.0)
-            g0 = wf[j, 0] - ci * wn[j, 0]
-            g1 = wf[j, 1] - ci * wn[j, 1]
-            g2 = wf[j, 2] - ci * wn[j, 2]
-            cc = (r0 * g0 + r1 * g1 + r2 * g2) * inv * inv * inv
-            s0 += g0 * inv + r0 * cc
-            s1 += g1 * inv + r1 * cc
-            s2 += g2 * inv + r2 * cc
-        a0, a1, a2 = _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, nu, ci, gv, gw)
-        b0, b1, b2 = _near_target(i, x, nptr, near_vtx, near_slot, nnptr, nnode, wsub, f, nu, ci, gq, gqw)
+        # point sum over the nodes not in skip[skip_ptr[i]:skip_ptr[i+1]] (sorted): the target,
+        # and with ring_skipped its 1-ring too -- the vertex rule over its self and near
+        # triangles gives those nodes exactly their lumped weight, which the corrections would
+        # subtract again (so they subtract nothing for them)
+        start = 0
+        for e in range(skip_ptr[i], skip_ptr[i + 1]):
+            t0, t1, t2 = _point_sum(x, wf, wn, xi0, xi1, xi2, ci, start, skip[e])
+            s0 += t0; s1 += t1; s2 += t2
+            start = skip[e] + 1
+        t0, t1, t2 = _point_sum(x, wf, wn, xi0, xi1, xi2, ci, start, n)
+        s0 += t0; s1 += t1; s2 += t2
+        a0, a1, a2 = _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, nu, ci, gv, gw,
+                                  not ring_skipped)
+        b0, b1, b2 = _near_target(i, x, nptr, near_tc, near_slot, nnptr, nnode, ring1, wsub, area3, P,
+                                  nq2, f, nu, ci, ring_skipped)
         out[i, 0] = s0 + a0 + b0; out[i, 1] = s1 + a1 + b1; out[i, 2] = s2 + a2 + b2
 
 
@@ -393,6 +458,24 @@ def rigid_modes(x, w, V):
         s = 1.0 / np.sqrt(s)
         for i in range(m):
             V[i, k] *= s
+
+
+@njit(cache=True)
+def remove_rigid_part(w, V, wts, scale, out):
+    """out = w - scale V V^T W w (flat (3N,) vectors; V the orthonormal rigid modes, W the
+    nodal weights wts repeated per component): the undeflation u = w - kappa/(1+kappa) P w
+    of StokesSolver._solve_second_kind."""
+    m = w.shape[0]
+    coef = np.zeros(6)
+    for i in range(m):
+        wi = wts[i // 3] * w[i]
+        for k in range(6):
+            coef[k] += V[i, k] * wi
+    for i in range(m):
+        p = 0.0
+        for k in range(6):
+            p += V[i, k] * coef[k]
+        out[i] = w[i] - scale * p
 
 
 @njit(cache=True)

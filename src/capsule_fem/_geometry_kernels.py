@@ -1,8 +1,10 @@
-"""Numba helpers on one triangle, shared by the membrane, boundary-integral and step kernels.
-
-Plain arrays in, scalars out; inlined into the callers (``inline="always"``), so they cost
-what the hand-written lines they replace cost.
+"""Numba geometry of flat triangles: the one-triangle helper shared by the membrane,
+boundary-integral and step kernels (inlined, ``inline="always"``, so it costs what the
+hand-written lines it replaces cost), and the compiled surface sums behind
+``geometry.enclosed_volume`` / ``volume_centroid`` / ``second_moment`` / ``surface_area``
+and ``analysis.particle_stress`` (plain arrays in; no meshes objects).
 """
+import numpy as np
 from numba import njit
 
 
@@ -17,3 +19,88 @@ def triangle_cross(x, i0, i1, i2):
     vy = x[i2, 1] - x[i0, 1]
     vz = x[i2, 2] - x[i0, 2]
     return uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+
+
+# ---------------------------------------------------------------------------------------
+# moments of the enclosed solid: sums over the tetrahedra (o, x0, x1, x2) of an outward
+# surface, one compiled pass each (the numpy forms cost ~0.3 ms per call at 162 nodes in
+# the per-record diagnostics, mostly small-array overhead)
+# ---------------------------------------------------------------------------------------
+@njit(cache=True)
+def solid_volume_and_first_moment(x, tri, m1):
+    """Returns V = sum_t x0 . (x1 x x2) / 6 and fills m1 (3,) = Int_V x dV
+    (sum_t v_t (x0 + x1 + x2) / 4)."""
+    vol = 0.0
+    m1[0] = 0.0; m1[1] = 0.0; m1[2] = 0.0
+    for t in range(tri.shape[0]):
+        a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
+        v = (x[a, 0] * (x[b, 1] * x[c, 2] - x[b, 2] * x[c, 1])
+             + x[a, 1] * (x[b, 2] * x[c, 0] - x[b, 0] * x[c, 2])
+             + x[a, 2] * (x[b, 0] * x[c, 1] - x[b, 1] * x[c, 0])) / 6.0
+        vol += v
+        for k in range(3):
+            m1[k] += v * (x[a, k] + x[b, k] + x[c, k]) / 4.0
+    return vol
+
+
+@njit(cache=True)
+def solid_second_moment(x, tri, o, m):
+    """Fills m (3, 3) = Int_V (x - o)(x - o)^T dV: per tetrahedron (o, x0, x1, x2) with
+    relative vertices v_k, V_t/20 [sum_k v_k v_k^T + (sum_k v_k)(sum_k v_k)^T]."""
+    for p in range(3):
+        for q in range(3):
+            m[p, q] = 0.0
+    for t in range(tri.shape[0]):
+        a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
+        a0 = x[a, 0] - o[0]; a1 = x[a, 1] - o[1]; a2 = x[a, 2] - o[2]
+        b0 = x[b, 0] - o[0]; b1 = x[b, 1] - o[1]; b2 = x[b, 2] - o[2]
+        c0 = x[c, 0] - o[0]; c1 = x[c, 1] - o[1]; c2 = x[c, 2] - o[2]
+        v = (a0 * (b1 * c2 - b2 * c1) + a1 * (b2 * c0 - b0 * c2) + a2 * (b0 * c1 - b1 * c0)) / 6.0
+        ra = (a0, a1, a2); rb = (b0, b1, b2); rc = (c0, c1, c2)
+        for p in range(3):
+            sp = ra[p] + rb[p] + rc[p]
+            for q in range(p, 3):
+                sq = ra[q] + rb[q] + rc[q]
+                m[p, q] += v * (ra[p] * ra[q] + rb[p] * rb[q] + rc[p] * rc[q] + sp * sq) / 20.0
+    for p in range(3):
+        for q in range(p):
+            m[p, q] = m[q, p]
+
+
+@njit(cache=True)
+def total_area(x, tri):
+    """sum_t |(x1 - x0) x (x2 - x0)| / 2: the area of the polyhedral surface."""
+    s = 0.0
+    for t in range(tri.shape[0]):
+        c0, c1, c2 = triangle_cross(x, tri[t, 0], tri[t, 1], tri[t, 2])
+        s += np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+    return 0.5 * s
+
+
+@njit(cache=True)
+def particle_stress_sums(x, tri, df, o, u, lam_minus_1, s):
+    """s (3, 3) = Int [df_i (x - o)_j + (lambda - 1)(u_i n_j + u_j n_i)] dS over the flat P1
+    surface: the P1 mass matrix A/12 (1 + delta_ab) for df (x - o)^T (exact for two linear
+    fields) and A mean(u_a) n^T for the velocity term (see analysis.particle_stress)."""
+    for i in range(3):
+        for j in range(3):
+            s[i, j] = 0.0
+    for t in range(tri.shape[0]):
+        a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
+        c0, c1, c2 = triangle_cross(x, a, b, c)
+        area = 0.5 * np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        w = area / 12.0
+        for i in range(3):
+            fa = df[a, i]; fb = df[b, i]; fc = df[c, i]
+            fs = fa + fb + fc
+            for j in range(3):
+                xa = x[a, j] - o[j]; xb = x[b, j] - o[j]; xc = x[c, j] - o[j]
+                s[i, j] += w * (fa * xa + fb * xb + fc * xc + fs * (xa + xb + xc))
+        if lam_minus_1 != 0.0:
+            # A n = c / 2; mean velocity of the corners
+            an = (0.5 * c0, 0.5 * c1, 0.5 * c2)
+            for i in range(3):
+                um = (u[a, i] + u[b, i] + u[c, i]) / 3.0
+                for j in range(3):
+                    s[i, j] += lam_minus_1 * um * an[j]
+                    s[j, i] += lam_minus_1 * um * an[j]

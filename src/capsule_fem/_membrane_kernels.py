@@ -35,6 +35,18 @@ def _dW_dI(code, params, I1, I2):
         return 0.0, 0.5 * params[0] / math.sqrt(1.0 + I2)
 
 
+@njit(cache=True, inline="always")
+def _deformation_gradient(x, grad0, t, i0, i1, i2):
+    """Columns f1 = sum_a x_a b_a1, f2 = sum_a x_a b_a2 of F (3x2) on triangle t, with the
+    reference gradients b_a = grad0[t, a] (in-plane frame)."""
+    return (x[i0, 0] * grad0[t, 0, 0] + x[i1, 0] * grad0[t, 1, 0] + x[i2, 0] * grad0[t, 2, 0],
+            x[i0, 1] * grad0[t, 0, 0] + x[i1, 1] * grad0[t, 1, 0] + x[i2, 1] * grad0[t, 2, 0],
+            x[i0, 2] * grad0[t, 0, 0] + x[i1, 2] * grad0[t, 1, 0] + x[i2, 2] * grad0[t, 2, 0],
+            x[i0, 0] * grad0[t, 0, 1] + x[i1, 0] * grad0[t, 1, 1] + x[i2, 0] * grad0[t, 2, 1],
+            x[i0, 1] * grad0[t, 0, 1] + x[i1, 1] * grad0[t, 1, 1] + x[i2, 1] * grad0[t, 2, 1],
+            x[i0, 2] * grad0[t, 0, 1] + x[i1, 2] * grad0[t, 1, 1] + x[i2, 2] * grad0[t, 2, 1])
+
+
 @njit(cache=True)
 def shear_forces(x, tri, area0, grad0, code, params, force, lumped):
     """Elastic nodal forces -dE/dx (N, 3) and lumped P1 current areas (N,), overwritten.
@@ -59,13 +71,7 @@ def shear_forces(x, tri, area0, grad0, code, params, force, lumped):
         b11 = grad0[t, 1, 1]
         b20 = grad0[t, 2, 0]
         b21 = grad0[t, 2, 1]
-        # F columns f1 = sum_a x_a b_a1, f2 = sum_a x_a b_a2
-        f1x = x[i0, 0] * b00 + x[i1, 0] * b10 + x[i2, 0] * b20
-        f1y = x[i0, 1] * b00 + x[i1, 1] * b10 + x[i2, 1] * b20
-        f1z = x[i0, 2] * b00 + x[i1, 2] * b10 + x[i2, 2] * b20
-        f2x = x[i0, 0] * b01 + x[i1, 0] * b11 + x[i2, 0] * b21
-        f2y = x[i0, 1] * b01 + x[i1, 1] * b11 + x[i2, 1] * b21
-        f2z = x[i0, 2] * b01 + x[i1, 2] * b11 + x[i2, 2] * b21
+        f1x, f1y, f1z, f2x, f2y, f2z = _deformation_gradient(x, grad0, t, i0, i1, i2)
         c11 = f1x * f1x + f1y * f1y + f1z * f1z
         c22 = f2x * f2x + f2y * f2y + f2z * f2z
         c12 = f1x * f2x + f1y * f2y + f1z * f2z
@@ -243,6 +249,32 @@ def curvatures(x, tri, cot, amix, lap, nrm, nlen, deficit, twoH, gauss):
     for i in range(x.shape[0]):
         twoH[i] = (lap[i, 0] * nrm[i, 0] + lap[i, 1] * nrm[i, 1] + lap[i, 2] * nrm[i, 2]) / amix[i]
         gauss[i] = deficit[i] / amix[i]
+
+
+@njit(cache=True)
+def bending_energy(x, tri, kb, c0, cot, amix, lap, nrm, nlen, deficit, twoH, gauss):
+    """kb/2 sum_i A_i (2H_i + c0_i)^2 (mixed areas A_i): the energy bending_forces returns,
+    by the same arithmetic, without the forces (for diagnostics)."""
+    curvatures(x, tri, cot, amix, lap, nrm, nlen, deficit, twoH, gauss)
+    energy = 0.0
+    for i in range(x.shape[0]):
+        phi = twoH[i] + c0[i]
+        energy += 0.5 * kb * amix[i] * phi * phi
+    return energy
+
+
+@njit(cache=True)
+def triangle_invariants(x, tri, grad0, I1, I2):
+    """Per triangle I1 = tr C - 2, I2 = det C - 1 of C = F^T F, F = sum_a x_a b_a^T (the
+    arithmetic of shear_forces)."""
+    for t in range(tri.shape[0]):
+        f1x, f1y, f1z, f2x, f2y, f2z = _deformation_gradient(x, grad0, t, tri[t, 0], tri[t, 1],
+                                                             tri[t, 2])
+        c11 = f1x * f1x + f1y * f1y + f1z * f1z
+        c22 = f2x * f2x + f2y * f2y + f2z * f2z
+        c12 = f1x * f2x + f1y * f2y + f1z * f2z
+        I1[t] = c11 + c22 - 2.0
+        I2[t] = c11 * c22 - c12 * c12 - 1.0
 
 
 @njit(cache=True)

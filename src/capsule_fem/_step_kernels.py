@@ -6,7 +6,10 @@ Each is the fused, allocation-light counterpart of a numpy expression used once 
   zero-area, flipped and folded triangles, volume, area) in two passes over the triangles;
 * :func:`remove_volume_flux` -- ``kinematics.remove_volume_flux`` (nodal area vectors
   a_i = (1/6) sum_t (x1 - x0) x (x2 - x0), delta = sum a.v / sum |a|, v - delta a/|a|);
-* :func:`shortest_edge` -- ``Model.shortest_edge`` over a precomputed edge list.
+* :func:`shortest_edge` -- ``Model.shortest_edge`` over a precomputed edge list;
+* :func:`ab2_advance` -- the AB2 combination x + dt (b0 v + b1 v_prev) with the oscillation
+  guard's velocity change v - v_prev and its two maxima (the same arithmetic as the numpy
+  expressions, so the result is bitwise the same).
 
 At 162 nodes the numpy versions cost ~0.10 / 0.05 / 0.02 ms per step, mostly call
 overhead of a dozen small array operations (benchmarks/step.py); these run in a few us.
@@ -165,3 +168,18 @@ def shortest_edge(x, edges):
         if d < best:
             best = d
     return math.sqrt(best)
+
+
+@njit(cache=True)
+def ab2_advance(x, v, v_prev, dt, b0, b1, x_new, dv):
+    """x_new = x + dt (b0 v + b1 v_prev) and dv = v - v_prev (flat arrays of one length);
+    returns (max |dv|, max |v|)."""
+    dmax = 0.0
+    vmax = 0.0
+    for i in range(x.shape[0]):
+        x_new[i] = x[i] + dt * (b0 * v[i] + b1 * v_prev[i])
+        d = v[i] - v_prev[i]
+        dv[i] = d
+        dmax = max(dmax, abs(d))
+        vmax = max(vmax, abs(v[i]))
+    return dmax, vmax

@@ -27,8 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import (enclosed_volume, gyration_tensor, triangle_areas, triangle_normals,
-                       volume_centroid)
+from . import _geometry_kernels as _gk
+from .geometry import enclosed_volume, gyration_tensor, volume_centroid
 
 __all__ = [
     "principal_axes", "equivalent_ellipsoid", "long_axis", "orientation_angles",
@@ -221,27 +221,23 @@ def particle_stress(points, triangles, load_on_fluid, velocity, viscosity_ratio,
     volume of the polyhedron.  Since ``sum_t A_t c_t n_t^T = V I`` exactly on a closed
     polyhedron (divergence theorem), a linear velocity field is integrated exactly.
     """
-    x = np.asarray(points, float)
-    tri = np.asarray(triangles)
-    df = -np.asarray(load_on_fluid, float)
+    x = np.ascontiguousarray(points, dtype=np.float64)
+    tri = np.ascontiguousarray(triangles, dtype=np.int64)
+    df = -np.ascontiguousarray(load_on_fluid, dtype=np.float64)
     if df.shape != x.shape:
         raise ValueError(f"load_on_fluid must have shape {x.shape}, got {df.shape}")
-    o = volume_centroid(x, tri) if origin is None else np.asarray(origin, float)
-    xr = x - o
-    area = triangle_areas(x, tri)
-    fa, xa = df[tri], xr[tri]                      # (M, 3 corners, 3)
-    s = (np.einsum("t,tai,taj->ij", area, fa, xa)
-         + np.einsum("t,ti,tj->ij", area, fa.sum(axis=1), xa.sum(axis=1))) / 12.0
+    o = volume_centroid(x, tri) if origin is None else np.ascontiguousarray(origin, dtype=np.float64)
     lam = float(viscosity_ratio)
     if lam != 1.0:
         if velocity is None:
             raise ValueError("velocity is required when viscosity_ratio != 1")
-        u = np.asarray(velocity, float)
+        u = np.ascontiguousarray(velocity, dtype=np.float64)
         if u.shape != x.shape:
             raise ValueError(f"velocity must have shape {x.shape}, got {u.shape}")
-        n = triangle_normals(x, tri)
-        un = np.einsum("t,ti,tj->ij", area, u[tri].mean(axis=1), n)
-        s = s + (lam - 1.0) * (un + un.T)
+    else:
+        u = x   # not read
+    s = np.empty((3, 3))
+    _gk.particle_stress_sums(x, tri, df, o, u, lam - 1.0, s)   # one compiled pass
     return s / enclosed_volume(x, tri)
 
 

@@ -139,6 +139,13 @@ class Helfrich:
         return (w.cot, w.mixed_area, w.lap, w.normal, w.normal_length, w.deficit, w.twoH, w.gauss,
                 self.phi, self.lphi, self.wn, self.vn, self.beta)
 
+    def energy(self, x):
+        """The bending energy kb/2 sum_i A_i (2H_i + c0_i)^2 of configuration x (G a^2), the
+        value :meth:`add_forces` returns, without computing the forces."""
+        ws = self.workspace()
+        return float(_k.bending_energy(np.ascontiguousarray(x, dtype=np.float64), self.triangles,
+                                       self.bending_modulus, self.c0, *ws[:8]))
+
     def add_forces(self, x, force, lumped):
         """Add the nodal bending forces to ``force`` (N, 3); return the bending energy.
 

@@ -182,20 +182,37 @@ class AB2(Integrator):
             self.evaluations += 1
             x_new = x + (0.5 * dt) * (v + k2)
         else:
-            self._watch_oscillation(v, t)
             b0, b1 = ab2_coefficients(dt, self.dt_prev)
-            x_new = x + dt * (b0 * v + b1 * self.v_prev)
+            x_new, dv, dmax, vmax = self._advance(x, v, dt, b0, b1)
+            self._watch_oscillation(v, t, dv, dmax, vmax)
         self.v_prev = v
         self.dt_prev = float(dt)
         return x_new
 
-    def _watch_oscillation(self, v, t):
-        """The oscillation guard of the module docstring (call before v_prev moves on)."""
-        dv = v - self.v_prev
+    def _advance(self, x, v, dt, b0, b1):
+        """(x + dt (b0 v + b1 v_prev), v - v_prev, max |v - v_prev|, max |v|) in one compiled
+        pass (bitwise the numpy expressions); numpy for arrays it cannot take flat."""
+        vp = self.v_prev
+        if (x.dtype == v.dtype == vp.dtype == np.float64 and x.shape == v.shape == vp.shape
+                and x.flags.c_contiguous and v.flags.c_contiguous and vp.flags.c_contiguous):
+            x_new = np.empty_like(x)
+            dv = np.empty_like(v)
+            dmax, vmax = _sk.ab2_advance(x.reshape(-1), v.reshape(-1), vp.reshape(-1), float(dt),
+                                         float(b0), float(b1), x_new.reshape(-1), dv.reshape(-1))
+            return x_new, dv, dmax, vmax
+        dv = v - vp
+        return x + dt * (b0 * v + b1 * vp), dv, np.abs(dv).max(), np.abs(v).max()
+
+    def _watch_oscillation(self, v, t, dv=None, dmax=None, vmax=None):
+        """The oscillation guard of the module docstring (call before v_prev moves on);
+        dv = v - v_prev and its max / max |v| when the caller has them."""
+        if dv is None:
+            dv = v - self.v_prev
+            dmax, vmax = np.abs(dv).max(), np.abs(v).max()
         dv_prev, self._dv_prev = self._dv_prev, dv
         if dv_prev is None:
             return
-        big = np.abs(dv).max() > OSCILLATION_RATIO * np.abs(v).max()
+        big = dmax > OSCILLATION_RATIO * vmax
         reversing = False
         if big:
             dot = float(np.vdot(dv, dv_prev))

@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import _geometry_kernels as _gk
+
 __all__ = [
     "MeshError", "SurfaceMesh", "icosphere", "spheroid", "load_mesh", "save_mesh",
     "validate_mesh", "triangle_areas", "triangle_normals", "vertex_normals",
@@ -108,20 +110,29 @@ def vertex_normals(points, triangles):
 
 
 def surface_area(points, triangles):
-    return float(triangle_areas(points, triangles).sum())
+    """Area of the polyhedral surface (compiled sum over the triangles)."""
+    x, t = _xt(points, triangles)
+    return float(_gk.total_area(x, t))
+
+
+def _xt(points, triangles):
+    return (np.ascontiguousarray(points, dtype=np.float64),
+            np.ascontiguousarray(triangles, dtype=np.int64))
 
 
 def enclosed_volume(points, triangles):
-    """Signed volume by the divergence theorem (positive for outward orientation)."""
-    x0, x1, x2 = (points[triangles[:, k]] for k in range(3))
-    return float(np.einsum("ij,ij->i", x0, np.cross(x1, x2)).sum() / 6.0)
+    """Signed volume by the divergence theorem (positive for outward orientation):
+    sum over the triangles of x0 . (x1 x x2) / 6 (compiled, _geometry_kernels)."""
+    x, t = _xt(points, triangles)
+    return float(_gk.solid_volume_and_first_moment(x, t, np.empty(3)))
 
 
 def volume_centroid(points, triangles):
     """Centroid of the enclosed solid (not of the surface), (3,)."""
-    x0, x1, x2 = (points[triangles[:, k]] for k in range(3))
-    v = np.einsum("ij,ij->i", x0, np.cross(x1, x2)) / 6.0
-    return (v[:, None] * (x0 + x1 + x2) / 4.0).sum(axis=0) / v.sum()
+    x, t = _xt(points, triangles)
+    m1 = np.empty(3)
+    vol = _gk.solid_volume_and_first_moment(x, t, m1)
+    return m1 / vol
 
 
 def second_moment(points, triangles, origin=None):
@@ -130,13 +141,11 @@ def second_moment(points, triangles, origin=None):
     Sum over the tetrahedra (o, x0, x1, x2); for a tetrahedron with vertices v_k,
     Int x x^T dV = V/20 [sum_k v_k v_k^T + (sum_k v_k)(sum_k v_k)^T].
     """
-    o = np.zeros(3) if origin is None else np.asarray(origin, float)
-    x0, x1, x2 = (points[triangles[:, k]] - o for k in range(3))
-    v = np.einsum("ij,ij->i", x0, np.cross(x1, x2)) / 6.0
-    s = x0 + x1 + x2
-    m = (np.einsum("i,ij,ik->jk", v, x0, x0) + np.einsum("i,ij,ik->jk", v, x1, x1)
-         + np.einsum("i,ij,ik->jk", v, x2, x2) + np.einsum("i,ij,ik->jk", v, s, s))
-    return m / 20.0
+    x, t = _xt(points, triangles)
+    o = np.zeros(3) if origin is None else np.ascontiguousarray(origin, dtype=np.float64)
+    m = np.empty((3, 3))
+    _gk.solid_second_moment(x, t, o, m)
+    return m
 
 
 def gyration_tensor(points, triangles):
@@ -145,8 +154,12 @@ def gyration_tensor(points, triangles):
     For a solid ellipsoid with semi-axes (a, b, c) along the coordinate axes it is
     diag(a^2, b^2, c^2) / 5, so the equivalent ellipsoid has semi-axes sqrt(5 eig).
     """
-    c = volume_centroid(points, triangles)
-    return second_moment(points, triangles, c) / enclosed_volume(points, triangles)
+    x, t = _xt(points, triangles)
+    m1 = np.empty(3)
+    vol = _gk.solid_volume_and_first_moment(x, t, m1)
+    m = np.empty((3, 3))
+    _gk.solid_second_moment(x, t, m1 / vol, m)
+    return m / vol
 
 
 def edges(triangles):

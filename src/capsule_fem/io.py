@@ -22,6 +22,7 @@ import json
 import math
 import os
 import tempfile
+import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -107,10 +108,16 @@ class DiagnosticsFile:
     Known keys (:data:`DIAGNOSTICS_ATTRS`) get ``units``/``description`` attributes;
     ``attrs`` (a dict) is stored on the file (e.g. the resolved scene as TOML/JSON); with
     ``mode="a"`` the given attributes replace stored ones of the same name.
-    Cost: ~0.7 ms per appended row of 13 datasets (measured on this 2-core machine).
+
+    ``flush_every_s``: 0 (default) writes and flushes every row as it is appended (~0.7 ms
+    per row of 13 datasets on this 2-core machine, ~1 ms in a run); > 0 keeps appended rows in
+    memory and writes them in one block per dataset when that many wall-clock seconds have
+    passed since the last write, on :meth:`flush`, :meth:`truncate_after` and :meth:`close`.
+    A reader (SWMR) sees the rows written so far; the runner flushes before every checkpoint,
+    so the rows a resume keeps are always on disk.
     """
 
-    def __init__(self, path, mode="w", attrs=None):
+    def __init__(self, path, mode="w", attrs=None, flush_every_s: float = 0.0):
         if mode not in ("w", "a"):
             raise ValueError(f"mode must be 'w' or 'a', got {mode!r}")
         self.path = Path(path)
@@ -118,6 +125,9 @@ class DiagnosticsFile:
         self._f = None
         self._keys = None
         self._n = 0
+        self.flush_every_s = float(flush_every_s)
+        self._pending = []          # validated rows not yet written
+        self._last_write = time.monotonic()
         if mode == "a" and self.path.exists():
             data, attrs_all = _read_all(self.path)
             self._rebuild(data, attrs_all)
@@ -187,7 +197,7 @@ class DiagnosticsFile:
     # -- public API -----------------------------------------------------------
     @property
     def n_rows(self) -> int:
-        return self._n
+        return self._n + len(self._pending)
 
     @property
     def keys(self):
@@ -202,24 +212,35 @@ class DiagnosticsFile:
             missing = sorted(set(self._keys) - set(vals))
             extra = sorted(set(vals) - set(self._keys))
             raise KeyError(f"{self.path}: record keys differ from the file's: missing {missing}, extra {extra}")
-        n = self._n
         for k in self._keys:
-            v = vals[k]
-            if v.shape != self._shapes[k]:
-                raise ValueError(f"{self.path}: '{k}' has shape {v.shape}, the file holds {self._shapes[k]}")
+            if vals[k].shape != self._shapes[k]:
+                raise ValueError(f"{self.path}: '{k}' has shape {vals[k].shape}, the file holds {self._shapes[k]}")
+        self._pending.append(vals)
+        if self.flush_every_s <= 0.0 or time.monotonic() - self._last_write >= self.flush_every_s:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the buffered rows (one block per dataset) and flush the file."""
+        self._last_write = time.monotonic()
+        if not self._pending or self._f is None:
+            return
+        n, m = self._n, len(self._pending)
+        for k in self._keys:
             d = self._datasets[k]
-            d.resize(n + 1, axis=0)
-            # low-level hyperslab write: ~2.5x faster than d[n] = v (h5py selection overhead)
-            row = np.ascontiguousarray(v, dtype=d.dtype).reshape((1, *v.shape))
+            d.resize(n + m, axis=0)
+            # low-level hyperslab write: ~2.5x faster than d[n:n+m] = v (h5py selection overhead)
+            block = np.ascontiguousarray(np.stack([row[k] for row in self._pending]), dtype=d.dtype)
             fspace = d.id.get_space()
-            fspace.select_hyperslab((n,) + (0,) * v.ndim, row.shape)
-            d.id.write(h5py.h5s.create_simple(row.shape), fspace, row)
-        self._n = n + 1
+            fspace.select_hyperslab((n,) + (0,) * (block.ndim - 1), block.shape)
+            d.id.write(h5py.h5s.create_simple(block.shape), fspace, block)
+        self._n = n + m
+        self._pending = []
         self._f.flush()
 
     def truncate_after(self, t) -> int:
         """Drop the rows whose time ``t`` exceeds ``t`` (for resume: no duplicate times).
         Returns the number of rows kept."""
+        self.flush()
         if self._keys is None or self._n == 0:
             return 0
         times = self._f[_TIME_KEY][: self._n]
@@ -236,8 +257,11 @@ class DiagnosticsFile:
 
     def close(self) -> None:
         if self._f is not None:
-            self._f.close()
-            self._f = None
+            try:
+                self.flush()
+            finally:
+                self._f.close()
+                self._f = None
 
     def __enter__(self):
         return self
@@ -266,15 +290,24 @@ class VTKSeries:
     writes points only, as vertex cells (the marker series).  Reopening an existing
     directory continues the collection (frame numbers go on after the last listed one).
     The time is also stored in each frame's field data ``"time"``.
+
+    ``list_every_s``: 0 (default) rewrites the collection file after every frame; > 0 lists
+    new frames in it at most that often (wall-clock seconds), and on :meth:`sync` and
+    :meth:`truncate_after` -- the collection is rewritten whole, so listing every frame of a
+    long series costs O(frames) per frame (~10 ms at 1000 frames).  The runner syncs before
+    every checkpoint, so every frame a resume keeps is listed.
     """
 
-    def __init__(self, directory, name):
+    def __init__(self, directory, name, list_every_s: float = 0.0):
         self.directory = Path(directory)
         self.name = str(name)
         self.pvd_path = self.directory / f"{self.name}.pvd"
         self.directory.mkdir(parents=True, exist_ok=True)
         self._entries = _read_pvd_entries(self.pvd_path) if self.pvd_path.exists() else []
         self._next = 1 + max((_frame_number(f, self.name) for _, f in self._entries), default=-1)
+        self.list_every_s = float(list_every_s)
+        self._unlisted = False
+        self._last_list = time.monotonic()
 
     @property
     def times(self):
@@ -300,8 +333,20 @@ class VTKSeries:
         os.replace(tmp, path)
         self._entries.append((float(t), fname))
         self._next += 1
-        self._write_pvd()
+        self._unlisted = True
+        if self.list_every_s <= 0.0 or time.monotonic() - self._last_list >= self.list_every_s:
+            self.sync()
         return path
+
+    def sync(self) -> None:
+        """List every frame written so far in the collection file (if any is unlisted)."""
+        if self._unlisted:
+            self._write_pvd()
+
+    def _write_pvd(self):
+        self._write_pvd_file()
+        self._unlisted = False
+        self._last_list = time.monotonic()
 
     def truncate_after(self, t) -> int:
         """Drop (and delete) the frames with time > t; returns the number kept."""
@@ -317,7 +362,7 @@ class VTKSeries:
         self._next = 1 + max((_frame_number(f, self.name) for _, f in self._entries), default=-1)
         return len(keep)
 
-    def _write_pvd(self):
+    def _write_pvd_file(self):
         root = ET.Element("VTKFile", type="Collection", version="0.1", byte_order="LittleEndian")
         coll = ET.SubElement(root, "Collection")
         for t, f in self._entries:

@@ -143,9 +143,10 @@ class Membrane:
     def invariants(self, points):
         """Per-triangle (I1, I2) of the current configuration, (M,) each."""
         x = self._x(points)
-        F = np.einsum("mak,mab->mkb", x[self.triangles], self._grad0)  # (M, 3, 2)
-        C = np.einsum("mki,mkj->mij", F, F)
-        return C[:, 0, 0] + C[:, 1, 1] - 2.0, C[:, 0, 0] * C[:, 1, 1] - C[:, 0, 1] ** 2 - 1.0
+        m = self.triangles.shape[0]
+        I1, I2 = np.empty(m), np.empty(m)
+        _k.triangle_invariants(x, self.triangles, self._grad0, I1, I2)   # C = F^T F per triangle
+        return I1, I2
 
     def principal_stretches(self, points):
         """(M, 2) principal stretches l1 >= l2 of each triangle."""
@@ -176,10 +177,6 @@ class Membrane:
         else:
             out["tension"] = e_el
             out["shear"] = 0.0
-        if self.bending is None:
-            out["bending"] = 0.0
-        else:
-            f = np.zeros((self.n_points, 3))
-            out["bending"] = float(self.bending.add_forces(x, f, self.lumped_areas(x)))
+        out["bending"] = 0.0 if self.bending is None else self.bending.energy(x)
         out["total"] = e_el + out["bending"]
         return out

@@ -96,6 +96,8 @@ class Model:
     _umbrella: object = field(default=None, repr=False)
     _edges: np.ndarray = field(default=None, repr=False)
     _incidence: object = field(default=None, repr=False)
+    # (nodes, t, f, u, solver state after the solve, iterations) of the last observe()
+    _observed: tuple = field(default=None, repr=False)
 
     def __post_init__(self):
         self._edges = edges(self.reference.triangles)
@@ -141,9 +143,33 @@ class Model:
     # ------------------------------------------------------------- velocities
     def load_and_velocity(self, nodes, t: float = 0.0):
         """(f_m / Ca, u): membrane load on the fluid (viscous units) and the full
-        fluid velocity at the nodes, both (N, 3)."""
+        fluid velocity at the nodes, both (N, 3).
+
+        If :meth:`observe` saw exactly these nodes at this t since the last call, its result
+        is returned and the solver's warm start advanced as this solve would have advanced
+        it (bitwise the same: the same solve from the same warm start)."""
+        obs, self._observed = self._observed, None
+        if obs is not None and obs[1] == t and np.array_equal(obs[0], nodes):
+            self.restore_solver_state(obs[4])
+            self.solver.last_iterations = obs[5]
+            return obs[2], obs[3]
         f = self.membrane.force_density(nodes) / self.capillary_number
         u = self.solver.velocity(nodes, f, t)
+        return f, u
+
+    def observe(self, nodes, t: float = 0.0):
+        """(f_m / Ca, u) like :meth:`load_and_velocity`, for observers (diagnostics, VTK):
+        the solver's warm start is left as it was, so a run's states do not depend on what
+        it records, and the result is kept for the time step that starts at the same state
+        (one solve per recorded state instead of two)."""
+        obs = self._observed
+        if obs is not None and obs[1] == t and np.array_equal(obs[0], nodes):
+            return obs[2], obs[3]
+        saved = self.solver_state()
+        f, u = self.load_and_velocity(nodes, t)
+        self._observed = (np.array(nodes), t, f, u, self.solver_state(),
+                          getattr(self.solver, "last_iterations", 0))
+        self.restore_solver_state(saved)
         return f, u
 
     def velocity(self, points, t: float = 0.0) -> np.ndarray:

@@ -410,12 +410,21 @@ class Run:
             t, step, dt = 0.0, 0, 0.0
             wall_before = 0.0
 
+        # rows and frames are written in blocks every _OUTPUT_FLUSH_S of wall time and before
+        # every checkpoint (a resume keeps only what precedes its checkpoint): per-record
+        # writes cost ~1 ms of HDF5 and a growing collection rewrite (docs/performance.md)
         diag = DiagnosticsFile(out / "diagnostics.h5", "a" if self.resume else "w",
-                               attrs={"scene_toml": scene_toml})
+                               attrs={"scene_toml": scene_toml}, flush_every_s=_OUTPUT_FLUSH_S)
         vtk = mvtk = None
         if "vtk" in by_name:
-            vtk = VTKSeries(out / "vtk", "capsule")
-            mvtk = VTKSeries(out / "vtk", "markers")
+            vtk = VTKSeries(out / "vtk", "capsule", list_every_s=_OUTPUT_FLUSH_S)
+            mvtk = VTKSeries(out / "vtk", "markers", list_every_s=_OUTPUT_FLUSH_S)
+
+        def flush_outputs():
+            diag.flush()
+            if vtk is not None:
+                vtk.sync()
+                mvtk.sync()
         if self.resume:
             diag.truncate_after(t)
             if vtk is not None:
@@ -435,6 +444,7 @@ class Run:
 
         def checkpoint(path, st, tt, stp, dtt, hist, evs, solver_w):
             nonlocal last_ckpt_t
+            flush_outputs()
             save_checkpoint(path, state=st, t=tt, dt=dtt, step=stp, scene_toml=scene_toml,
                             history=hist, events=evs, wall_s=wall_before + time.perf_counter() - wall0,
                             arrays={"solver_w": solver_w})
@@ -526,7 +536,12 @@ class Run:
             raise
         finally:
             progress.close(t, step)
-            diag.close()
+            try:
+                if vtk is not None:
+                    vtk.sync()
+                    mvtk.sync()
+            finally:
+                diag.close()
             wall = wall_before + time.perf_counter() - wall0
             self.wall_s = wall
             if status == "completed":
@@ -551,7 +566,7 @@ class Run:
         model = self.model
         tri = model.triangles
         nodes = model.nodes(state)
-        f, u = model.load_and_velocity(nodes, t)
+        f, u = model.observe(nodes, t)
         theta, phi = orientation_angles(nodes, tri)
         e = model.membrane.energy(nodes)
         e_shear = e.get("tension", e["shear"]) if model.is_drop else e["shear"]
@@ -582,7 +597,7 @@ class Run:
     def _write_vtk(self, vtk, mvtk, state, t):
         model = self.model
         nodes = model.nodes(state)
-        f, u = model.load_and_velocity(nodes, t)
+        f, u = model.observe(nodes, t)
         mem = model.membrane
         pt = mem.principal_tensions(nodes)
         vtk.write(t, nodes, model.triangles,
@@ -592,6 +607,9 @@ class Run:
         mk = np.array(model.markers(state))
         mvtk.write(t, mk, None, point_data={"marker_id": np.arange(len(mk), dtype=float)})
 
+
+# wall seconds between block writes of diagnostics rows and VTK collection listings
+_OUTPUT_FLUSH_S = 2.0
 
 # orientation angles are NaN by design for a round shape (no long axis); everything else
 # in a diagnostics record must be finite

@@ -96,10 +96,10 @@ def vertex_rings(triangles, n_points):
 
 
 def near_triangles(triangles, points, rings=1):
-    """CSR (ptr, vtx): for each node, the triangles within ``rings`` vertex rings beyond the
+    """CSR (ptr, tc): for each node, the triangles within ``rings`` vertex rings beyond the
     triangles that contain it (rings = 1: the triangles touching a neighbour but not the node),
-    each as its three vertices in CCW order starting from the vertex nearest the node in
-    ``points`` (the reference configuration)."""
+    each as tc = 3 t + c, c the corner (0, 1, 2) of triangle t nearest the node in ``points``
+    (the reference configuration); the near rule's Duffy map starts there."""
     tris = np.asarray(triangles, np.int64)
     points = np.asarray(points, float)
     n_points = points.shape[0]
@@ -119,19 +119,28 @@ def near_triangles(triangles, points, rings=1):
         rows = []
         for t in sorted(ts - own):
             c = int(np.argmin(np.linalg.norm(points[tris[t]] - points[i], axis=1)))
-            rows.append([tris[t, c], tris[t, (c + 1) % 3], tris[t, (c + 2) % 3]])
+            rows.append(3 * t + c)
         lists.append(rows)
     nptr = np.zeros(n_points + 1, np.int64)
     nptr[1:] = np.cumsum([len(l) for l in lists])
-    vtx = np.array([r for l in lists for r in l], np.int64).reshape(-1, 3)
-    return nptr, vtx
+    tc = np.array([r for l in lists for r in l], np.int64)
+    return nptr, tc
+
+
+def near_vertices(triangles, tc):
+    """(K, 3) vertices of the near triangles tc = 3 t + c in CCW order starting at corner c."""
+    tris = np.asarray(triangles, np.int64)
+    tc = np.asarray(tc, np.int64)
+    t, c = tc // 3, tc % 3
+    return np.stack([tris[t, (c + k) % 3] for k in range(3)], axis=1).reshape(-1, 3)
 
 
 def near_nodes(nptr, near_vtx):
     """The distinct vertices of each node's near triangles, for the merged vertex-rule
     subtraction of _bim_kernels._near_target: (slot (K, 3), node_ptr (N+1,), node (L,),
-    scratch (N, max count)), slot[k] = positions of near triangle k's vertices in its
-    target's node list node[node_ptr[i]:node_ptr[i+1]]."""
+    ring1 (L,), scratch (N, max count)), slot[k] = positions of near triangle k's vertices in
+    its target's node list node[node_ptr[i]:node_ptr[i+1]], ring1 = whether that node is a
+    1-ring neighbour of the target (it shares a triangle with it)."""
     n = len(nptr) - 1
     slot = np.zeros(near_vtx.shape, np.int64)
     lists = []
@@ -145,7 +154,28 @@ def near_nodes(nptr, near_vtx):
     node_ptr[1:] = np.cumsum([len(l) for l in lists])
     node = np.array([j for l in lists for j in l], np.int64)
     scratch = np.zeros((n, max(1, max((len(l) for l in lists), default=1))))
-    return slot, node_ptr, node, scratch
+    return slot, node_ptr, node, np.zeros(len(node), np.bool_), scratch
+
+
+def flag_one_ring(node_ptr, node, ring_ptr, ring):
+    """ring1 of near_nodes: node[m] is in the 1-ring (ring[ring_ptr[i]:ring_ptr[i+1]]) of its
+    target i."""
+    flags = np.zeros(len(node), np.bool_)
+    for i in range(len(node_ptr) - 1):
+        own = set(ring[ring_ptr[i]:ring_ptr[i + 1]].tolist())
+        for m in range(node_ptr[i], node_ptr[i + 1]):
+            flags[m] = int(node[m]) in own
+    return flags
+
+
+def one_rings(triangles, n_points):
+    """CSR (ptr, node): each node and its 1-ring neighbours, sorted ascending."""
+    tris = np.asarray(triangles, np.int64)
+    rptr, rtri, _ = vertex_rings(tris, n_points)
+    lists = [np.unique(tris[rtri[rptr[i]:rptr[i + 1]]]) for i in range(n_points)]
+    ptr = np.zeros(n_points + 1, np.int64)
+    ptr[1:] = np.cumsum([len(l) for l in lists])
+    return ptr, np.concatenate(lists).astype(np.int64)
 
 
 def _dot(a, b):
@@ -240,13 +270,24 @@ class StokesSolver:
         n = self.n_points
         self._ring = vertex_rings(self.triangles, n)
         if near_rings > 0:
-            nptr, nvtx = near_triangles(self.triangles, mesh.points, near_rings)
+            nptr, ntc = near_triangles(self.triangles, mesh.points, near_rings)
         else:
-            nptr, nvtx = np.zeros(n + 1, np.int64), np.zeros((0, 3), np.int64)
-        # (ptr, vtx, slot, node_ptr, node, scratch): see _bim_kernels._near_target
-        self._near = (nptr, nvtx) + near_nodes(nptr, nvtx)
+            nptr, ntc = np.zeros(n + 1, np.int64), np.zeros(0, np.int64)
         self._gs = gauss_legendre_01(self_order)
         self._gn = gauss_legendre_01(near_order)
+        n_rule = 3 * self.triangles.shape[0] * int(near_order) ** 2 if near_rings > 0 else 0
+        # (ptr, tc, slot, node_ptr, node, ring1, scratch, area3, points): see
+        # _bim_kernels._near_target
+        slot, node_ptr, node, _, scratch = near_nodes(nptr, near_vertices(self.triangles, ntc))
+        ring_ptr, ring = one_rings(self.triangles, n)
+        self._near = (nptr, ntc, slot, node_ptr, node, flag_one_ring(node_ptr, node, ring_ptr, ring),
+                      scratch, np.zeros(self.triangles.shape[0]), np.zeros((n_rule, 9)))
+        # nodes the fused kernel's point sum leaves out: the target's 1-ring when near
+        # triangles are corrected (their vertex-rule weight is then all subtracted), else the
+        # target alone
+        self._ring_skipped = near_rings > 0
+        self._skip = (ring_ptr, ring) if near_rings > 0 else (np.arange(n + 1, dtype=np.int64),
+                                                              np.arange(n, dtype=np.int64))
         self.tol, self.restart, self.max_iterations = float(tol), int(restart), int(max_iterations)
         self.dense = n <= dense_max_nodes and backend == "dense"
         self.kappa = (1.0 - lam) / (1.0 + lam)
@@ -283,7 +324,8 @@ class StokesSolver:
         ptr, rt, rc = self._ring
         g, gw = self._gn
         bk.single_layer(x, self._w, self._a, f, self._subtract, self._nu, self._c, self.triangles,
-                        ptr, rt, rc, self._gs[0], self._gs[1], *self._near, g, gw, out)
+                        ptr, rt, rc, self._gs[0], self._gs[1], *self._near, g, gw, *self._skip,
+                        self._ring_skipped, out)
         return out
 
     def _single_layer_fmm(self, x, f):
@@ -302,7 +344,8 @@ class StokesSolver:
         out = np.ascontiguousarray(out)
         ptr, rt, rc = self._ring
         bk.stokeslet_self_correction(x, self.triangles, ptr, rt, rc, f, nu, c, self._gs[0], self._gs[1], out)
-        bk.near_correction(x, *self._near, f, nu, c, self._gn[0], self._gn[1], out)
+        bk.near_points(x, self.triangles, f, nu, *self._gn, *self._near[7:])
+        bk.near_correction(x, *self._near, self._gn[0].shape[0] ** 2, f, nu, c, out)
         return out
 
     def _stresslet_fmm(self, x, q, flux):
@@ -340,7 +383,9 @@ class StokesSolver:
         s = self._single_layer_raw(x, f)
         if lam == 1.0:
             self.last_iterations = 0
-            return uinf + s / (8.0 * np.pi)
+            s *= 1.0 / (8.0 * np.pi)
+            s += uinf
+            return s
         rhs = (2.0 / (1.0 + lam)) * uinf + s / (4.0 * np.pi * (1.0 + lam))
         return self._solve_second_kind(x, rhs)
 
@@ -372,7 +417,9 @@ class StokesSolver:
         n = self.n_points
         kap = self.kappa
         a = self._a.reshape(-1)
-        nv = (self._a / np.sqrt(np.einsum("ij,ij->i", self._a, self._a))[:, None]).reshape(-1)
+        nv3 = np.empty((n, 3))
+        bk.normal_field(self._w, self._a, True, nv3)    # unit vertex normals a_j / |a_j|
+        nv = nv3.reshape(-1)
         V = self._V
         bk.rigid_modes(x, self._w, V)
         wts = self._w
@@ -397,9 +444,6 @@ class StokesSolver:
             bk.deflated_operator(ku, u, a, nv, wts, V, kap, res)
             return res
 
-        def project(u):  # P u = V V^T W u
-            return np.einsum("ik,k->i", V, np.einsum("ik,i->k", V, np.repeat(wts, 3) * u))
-
         b = rhs.reshape(-1)
         w0 = self._initial_guess(b)
         # GMRES in one compiled call (a Python-level loop cost more than the
@@ -419,5 +463,6 @@ class StokesSolver:
                           f"{self.last_residual:.2e} > tol {self.tol:.1e}", RuntimeWarning, stacklevel=3)
         self._remember(w)
         self.last_iterations = its
-        u = w - (kap / (1.0 + kap)) * project(w)
+        u = np.empty_like(w)
+        bk.remove_rigid_part(w, V, wts, kap / (1.0 + kap), u)   # w - kappa/(1+kappa) P w
         return u.reshape(n, 3)
