@@ -30,6 +30,12 @@ Quadrature (the "point sum + local correction" split):
   minus the vertex-rule value.  The double layer gets no near correction: its subtracted
   integrand is bounded and the vertex rule is already O(h^2) there (a 1-ring correction
   changed its error by 2 %, measured at levels 2 and 3).
+* In the fused kernel the point sum skips the target's 1-ring neighbours: all their
+  triangles are the target's self or near triangles, so the vertex-rule value the two
+  corrections would subtract for them is exactly their point-sum term; the corrections then
+  subtract only for the near triangles' outer (2-ring) nodes.  The near rule's points and
+  densities are tabulated once per call for every (triangle, starting corner)
+  (:func:`near_points`).  Same sums regrouped: equal to round-off (tests/test_kernels.py).
 """
 from __future__ import annotations
 
