@@ -66,3 +66,13 @@ def test_run_set_selection_and_dry_run(tmp_path, capsys):
     out = capsys.readouterr().out
     assert " run " in out and "--set time.t_end=200" in out and "U_kb0.2_lam5_Ca0.9_alpha60" in out
     assert not any(tmp_path.iterdir())           # a dry run writes nothing
+
+
+def test_run_set_table_merges_by_case(tmp_path):
+    # running a subset must not drop the other cases' rows from the collected table
+    rs = _run_set()
+    path = tmp_path / "table.csv"
+    rs.write_csv([{"case": "a", "mode": "rolling"}, {"case": "b", "mode": "unsettled"}], path)
+    merged = rs.merge_rows([{"case": "b", "mode": "tumbling"}, {"case": "c", "mode": "swinging"}], path)
+    assert [(r["case"], r["mode"]) for r in merged] == [("a", "rolling"), ("b", "tumbling"), ("c", "swinging")]
+    assert rs.merge_rows([{"case": "z", "mode": "x"}], tmp_path / "none.csv") == [{"case": "z", "mode": "x"}]

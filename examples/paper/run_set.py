@@ -23,7 +23,8 @@ theta_bar has settled or ``--t-max`` is reached.  Interrupted (Ctrl-C, end of a 
 session), the script can simply be started again: it resumes every case from its last
 checkpoint.  Each case's wall time is accumulated in RUNS_ROOT/NAME/run_set_log.json.
 The table (one row per case: theta_bar_eq, mode, period, [eta], N1, N2 with errors,
-when it settled, wall time) goes to ``--csv`` (default RUNS_ROOT/table.csv).
+when it settled, wall time) goes to ``--csv`` (default RUNS_ROOT/table.csv); the rows of the
+cases run are merged into an existing table by case name, the others are kept.
 """
 from __future__ import annotations
 
@@ -241,6 +242,18 @@ def _cell(v):
     return v
 
 
+def merge_rows(rows, path: Path):
+    """The rows of an existing table at ``path`` with ``rows`` put in by case name (new rows
+    replace old ones of the same case; cases not run this time keep their old row)."""
+    old = []
+    if path.is_file():
+        with open(path, newline="") as fh:
+            old = list(csv.DictReader(fh))
+    new = {r["case"]: r for r in rows}
+    merged = [new.pop(r["case"], r) for r in old]
+    return merged + [r for r in rows if r["case"] in new]
+
+
 def write_csv(rows, path: Path):
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
@@ -295,8 +308,9 @@ def main(argv=None) -> int:
     finally:
         if rows and not opts.dry_run:
             dest = Path(opts.csv) if opts.csv else Path(opts.runs_root) / "table.csv"
-            write_csv(rows, dest)
-            print(f"wrote {dest} ({len(rows)} rows)")
+            table = merge_rows(rows, dest)
+            write_csv(table, dest)
+            print(f"wrote {dest} ({len(rows)} rows updated, {len(table)} in all)")
     return 0
 
 

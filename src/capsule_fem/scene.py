@@ -137,6 +137,22 @@ def _at_most(v: float, hi: float, what: str) -> float:
     return v
 
 
+def _positive(v: float, hi: float | None = None, note: str = "") -> float:
+    """A finite number > 0 (and <= hi when given), or ValueError saying which rule failed."""
+    _finite(v, "> 0")
+    if v <= 0:
+        raise ValueError(f"must be > 0{note}, got {v}")
+    return v if hi is None else _at_most(v, hi, f"in (0, {_e(hi)}]")
+
+
+def _non_negative(v: float, hi: float | None = None, note: str = "") -> float:
+    """A finite number >= 0 (and <= hi when given), or ValueError saying which rule failed."""
+    _finite(v, ">= 0")
+    if v < 0:
+        raise ValueError(f"must be >= 0{note}, got {v}")
+    return v if hi is None else _at_most(v, hi, f"in [0, {_e(hi)}]")
+
+
 # records per run above which a scene is refused (output intervals far too small)
 MAX_RECORDS = {"diagnostics_every": 1e7, "vtk_every": 1e5, "checkpoint_every": 1e6}
 
@@ -197,10 +213,7 @@ class CapsuleSection(_Section):
     @field_validator("mesh_regularization")
     @classmethod
     def _reg(cls, v: float) -> float:
-        _finite(v, ">= 0")
-        if v < 0:
-            raise ValueError(f"must be >= 0, got {v}")
-        return _at_most(v, 1e3, "in [0, 1e3]")
+        return _non_negative(v, 1e3)
 
 
 class MembraneSection(_Section):
@@ -217,18 +230,12 @@ class MembraneSection(_Section):
     @field_validator("skalak_C")
     @classmethod
     def _c(cls, v: float) -> float:
-        _finite(v, "> 0")
-        if v <= 0:
-            raise ValueError(f"must be > 0, got {v}")
-        return _at_most(v, 1e4, "in (0, 1e4]")
+        return _positive(v, 1e4)
 
     @field_validator("bending_modulus")
     @classmethod
     def _kb(cls, v: float) -> float:
-        _finite(v, ">= 0")
-        if v < 0:
-            raise ValueError(f"must be >= 0 (0 switches bending off), got {v}")
-        return _at_most(v, 1e3, "in [0, 1e3]")
+        return _non_negative(v, 1e3, " (0 switches bending off)")
 
     @field_validator("spontaneous_curvature")
     @classmethod
@@ -248,11 +255,7 @@ class FlowSection(_Section):
     @field_validator("capillary_number", "viscosity_ratio")
     @classmethod
     def _pos(cls, v: float, info: ValidationInfo) -> float:
-        _finite(v, "> 0")
-        if v <= 0:
-            raise ValueError(f"must be > 0, got {v}")
-        hi = 1e3 if info.field_name == "capillary_number" else 1e4
-        return _at_most(v, hi, f"in (0, {_e(hi)}]")
+        return _positive(v, 1e3 if info.field_name == "capillary_number" else 1e4)
 
 
 class TimeSection(_Section):
@@ -270,19 +273,12 @@ class TimeSection(_Section):
                      "max_area_change", "max_energy")
     @classmethod
     def _pos(cls, v: float, info: ValidationInfo) -> float:
-        _finite(v, "> 0")
-        if v <= 0:
-            raise ValueError(f"must be > 0, got {v}")
-        hi = {"t_end": 1e6, "dt_factor": 1e3, "bending_dt_factor": 1e3}.get(info.field_name)
-        return v if hi is None else _at_most(v, hi, f"in (0, {_e(hi)}]")
+        return _positive(v, {"t_end": 1e6, "dt_factor": 1e3, "bending_dt_factor": 1e3}.get(info.field_name))
 
     @field_validator("max_dt")
     @classmethod
     def _nonneg(cls, v: float) -> float:
-        _finite(v, ">= 0")
-        if v < 0:
-            raise ValueError(f"must be >= 0 (0 = no cap), got {v}")
-        return v
+        return _non_negative(v, note=" (0 = no cap)")
 
 
 class OutputSection(_Section):
@@ -296,18 +292,12 @@ class OutputSection(_Section):
     @field_validator("diagnostics_every", "average_window", "log_every_s")
     @classmethod
     def _pos(cls, v: float) -> float:
-        _finite(v, "> 0")
-        if v <= 0:
-            raise ValueError(f"must be > 0, got {v}")
-        return v
+        return _positive(v)
 
     @field_validator("vtk_every", "checkpoint_every")
     @classmethod
     def _nonneg(cls, v: float) -> float:
-        _finite(v, ">= 0")
-        if v < 0:
-            raise ValueError(f"must be >= 0 (0 = off), got {v}")
-        return v
+        return _non_negative(v, note=" (0 = off)")
 
     @field_validator("dir")
     @classmethod
