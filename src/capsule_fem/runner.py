@@ -3,7 +3,7 @@
 Output directory layout (``DIR`` = ``output.dir`` or ``--out``)::
 
     DIR/scene.toml          the resolved scene (written when a run starts)
-    DIR/diagnostics.h5      appended and flushed at every ``diagnostics_every``
+    DIR/diagnostics.h5      a row every ``diagnostics_every``, written in blocks (2 s, checkpoints)
     DIR/vtk/capsule.pvd     + capsule_*.vtp frames every ``vtk_every`` (if > 0)
     DIR/vtk/markers.pvd     + markers_*.vtp: the marker points
     DIR/checkpoint.npz      every ``checkpoint_every`` and at the end (atomic)
@@ -20,14 +20,16 @@ a drop.
 Time stepping lands exactly on every observer time (see
 :func:`capsule_fem.dynamics.land_on_event`), so records sit on the uniform grid
 ``k * every`` and a resumed run takes exactly the steps of an uninterrupted one.
-Observers fire in the order diagnostics, VTK, checkpoint; a checkpoint therefore
-holds the Stokes solver's warm start *after* the diagnostics' own velocity
-evaluation, exactly what the next step of an uninterrupted run starts from, and
+Observers fire in the order diagnostics, VTK, checkpoint.  They take the velocity from
+``Model.observe``, which leaves the Stokes solver's warm start untouched and hands its
+result to the step that starts at the recorded state (the same solve from the same warm
+start); a checkpoint therefore holds exactly the warm start that step starts from, and
 ``--resume`` reproduces the uninterrupted run bit for bit (tested to 1e-12).
 
 A run killed at any moment loses at most the work since the last checkpoint:
-checkpoints are replaced atomically, and HDF5 records are flushed one at a time;
-on ``--resume`` the diagnostics and VTK series are cut back to the checkpoint's
+checkpoints are replaced atomically, and the diagnostics rows and VTK collection
+listings kept in memory between block writes are written before every checkpoint; on
+``--resume`` the diagnostics and VTK series are cut back to the checkpoint's
 time before the run continues, so no time appears twice.  A run killed before its
 first checkpoint (``DIR/scene.toml`` written, no ``checkpoint.npz``) is started again
 from t = 0 by ``--resume`` (the scene must match ``DIR/scene.toml``).
