@@ -135,12 +135,13 @@ def near_vertices(triangles, tc):
     return np.stack([tris[t, (c + k) % 3] for k in range(3)], axis=1).reshape(-1, 3)
 
 
-def near_nodes(nptr, near_vtx):
+def near_nodes(nptr, near_vtx, one_ring=None):
     """The distinct vertices of each node's near triangles, for the merged vertex-rule
     subtraction of _bim_kernels._near_target: (slot (K, 3), node_ptr (N+1,), node (L,),
     ring1 (L,), scratch (N, max count)), slot[k] = positions of near triangle k's vertices in
     its target's node list node[node_ptr[i]:node_ptr[i+1]], ring1 = whether that node is a
-    1-ring neighbour of the target (it shares a triangle with it)."""
+    1-ring neighbour of the target (in ``one_ring`` = (ptr, node) of :func:`one_rings`; all
+    False without it)."""
     n = len(nptr) - 1
     slot = np.zeros(near_vtx.shape, np.int64)
     lists = []
@@ -153,19 +154,15 @@ def near_nodes(nptr, near_vtx):
     node_ptr = np.zeros(n + 1, np.int64)
     node_ptr[1:] = np.cumsum([len(l) for l in lists])
     node = np.array([j for l in lists for j in l], np.int64)
+    ring1 = np.zeros(len(node), np.bool_)
+    if one_ring is not None:
+        rptr, rnode = one_ring
+        for i in range(n):
+            own = set(rnode[rptr[i]:rptr[i + 1]].tolist())
+            for m in range(node_ptr[i], node_ptr[i + 1]):
+                ring1[m] = int(node[m]) in own
     scratch = np.zeros((n, max(1, max((len(l) for l in lists), default=1))))
-    return slot, node_ptr, node, np.zeros(len(node), np.bool_), scratch
-
-
-def flag_one_ring(node_ptr, node, ring_ptr, ring):
-    """ring1 of near_nodes: node[m] is in the 1-ring (ring[ring_ptr[i]:ring_ptr[i+1]]) of its
-    target i."""
-    flags = np.zeros(len(node), np.bool_)
-    for i in range(len(node_ptr) - 1):
-        own = set(ring[ring_ptr[i]:ring_ptr[i + 1]].tolist())
-        for m in range(node_ptr[i], node_ptr[i + 1]):
-            flags[m] = int(node[m]) in own
-    return flags
+    return slot, node_ptr, node, ring1, scratch
 
 
 def one_rings(triangles, n_points):
@@ -278,10 +275,9 @@ class StokesSolver:
         n_rule = 3 * self.triangles.shape[0] * int(near_order) ** 2 if near_rings > 0 else 0
         # (ptr, tc, slot, node_ptr, node, ring1, scratch, area3, points): see
         # _bim_kernels._near_target
-        slot, node_ptr, node, _, scratch = near_nodes(nptr, near_vertices(self.triangles, ntc))
         ring_ptr, ring = one_rings(self.triangles, n)
-        self._near = (nptr, ntc, slot, node_ptr, node, flag_one_ring(node_ptr, node, ring_ptr, ring),
-                      scratch, np.zeros(self.triangles.shape[0]), np.zeros((n_rule, 9)))
+        self._near = ((nptr, ntc) + near_nodes(nptr, near_vertices(self.triangles, ntc), (ring_ptr, ring))
+                      + (np.zeros(self.triangles.shape[0]), np.zeros((n_rule, 9))))
         # nodes the fused kernel's point sum leaves out: the target's 1-ring when near
         # triangles are corrected (their vertex-rule weight is then all subtracted), else the
         # target alone
