@@ -5,6 +5,7 @@ import importlib.util
 import itertools
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from capsule_fem.scene import load_scene
@@ -76,3 +77,25 @@ def test_run_set_table_merges_by_case(tmp_path):
     merged = rs.merge_rows([{"case": "b", "mode": "tumbling"}, {"case": "c", "mode": "swinging"}], path)
     assert [(r["case"], r["mode"]) for r in merged] == [("a", "rolling"), ("b", "tumbling"), ("c", "swinging")]
     assert rs.merge_rows([{"case": "z", "mode": "x"}], tmp_path / "none.csv") == [{"case": "z", "mode": "x"}]
+
+
+def test_compare_levels_windowed_theta_bar(tmp_path):
+    # theta(t) = t on a 0.05 grid: the mean over (T - 50, T] is T - 24.975 (arithmetic
+    # series, exact in float64 to ~1e-12); fine - coarse of theta = t + 1 vs t is +1
+    from _synthetic_run import make_run
+    spec = importlib.util.spec_from_file_location("compare_levels", PAPER / "compare_levels.py")
+    cl = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cl)
+    grid = np.round(np.arange(0, 120.0001, 0.05), 10)
+    coarse = make_run(tmp_path / "coarse", times=(0.0,), diag_times=grid, theta=lambda t: t)
+    fine = make_run(tmp_path / "fine", times=(0.0,), diag_times=grid[grid <= 100.0 + 1e-9],
+                    theta=lambda t: t + 1.0)
+    tb, t_last = cl.theta_bar_at(coarse, [50.0, 100.0, 150.0], 50.0)
+    assert abs(tb[0] - 25.025) < 1e-9 and abs(tb[1] - 75.025) < 1e-9 and np.isnan(tb[2])
+    assert t_last == 120.0
+    text = cl.table(coarse, fine, 50.0, 50.0)
+    rows = [r.strip("|").split("|") for r in text.splitlines() if r.startswith("| ") and r[2].isdigit()]
+    assert [float(r[0]) for r in rows] == [50.0, 100.0]        # up to the shorter run's end
+    for r, want in zip(rows, (25.025, 75.025)):
+        assert abs(float(r[1]) - want) < 0.006 and abs(float(r[2]) - (want + 1)) < 0.006
+        assert r[3].strip() == "+1.00"
