@@ -99,3 +99,18 @@ def test_compare_levels_windowed_theta_bar(tmp_path):
     for r, want in zip(rows, (25.025, 75.025)):
         assert abs(float(r[1]) - want) < 0.006 and abs(float(r[2]) - (want + 1)) < 0.006
         assert r[3].strip() == "+1.00"
+
+
+def test_report_update_doc_replaces_only_between_markers(tmp_path):
+    spec = importlib.util.spec_from_file_location("report", PAPER / "report.py")
+    rp = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(rp)
+    doc = tmp_path / "doc.md"
+    doc.write_text("intro\n<!-- table: examples/paper/report.py -->\nOLD\n<!-- end table -->\nmiddle\n"
+                   "<!-- pictures -->\n![x](images/x.png)\n<!-- end pictures -->\nend\n")
+    imgs = [tmp_path / "repro_B_Ca0.2.png", tmp_path / "repro_A_Ca1.5.png"]
+    rp.update_doc(doc, "| new | table |\n", imgs)
+    assert doc.read_text() == ("intro\n<!-- table: examples/paper/report.py -->\n| new | table |\n"
+                               "<!-- end table -->\nmiddle\n<!-- pictures -->\n"
+                               "![A_Ca1.5](images/repro_A_Ca1.5.png)\n![B_Ca0.2](images/repro_B_Ca0.2.png)\n"
+                               "<!-- end pictures -->\nend\n")

@@ -2,6 +2,7 @@
 """Collect the paper-case runs into the reproduction report's table and pictures.
 
     python examples/paper/report.py [--runs-root runs/paper] [--out docs]
+        [--update-doc docs/reproduction.md]
 
 Reads every run directory under RUNS_ROOT that ``run_set.py`` made (analysis.json,
 diagnostics.h5, run_set_log.json), and writes
@@ -162,11 +163,30 @@ def pictures(root: Path, rows, images: Path) -> list[Path]:
     return made
 
 
+TABLE_MARKS = ("<!-- table: examples/paper/report.py -->", "<!-- end table -->")
+PICTURE_MARKS = ("<!-- pictures -->", "<!-- end pictures -->")
+
+
+def update_doc(doc: Path, table_md: str, images) -> None:
+    """Replace what lies between the table and the picture markers of ``doc`` (see
+    docs/reproduction.md) by the new table and one image link per repro_*.png."""
+    text = doc.read_text()
+    pics = "\n".join(f"![{p.stem[len('repro_'):]}](images/{p.name})" for p in sorted(images))
+    for (start, end), body in ((TABLE_MARKS, table_md.rstrip()), (PICTURE_MARKS, pics)):
+        i = text.index(start) + len(start)
+        j = text.index(end, i)
+        text = text[:i] + "\n" + body + "\n" + text[j:]
+    doc.write_text(text)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--runs-root", default="runs/paper")
     p.add_argument("--out", default="docs")
     p.add_argument("--no-pictures", action="store_true")
+    p.add_argument("--update-doc", default=None, metavar="MD",
+                   help="also put the table and the picture links into MD between its markers "
+                        "(docs/reproduction.md)")
     o = p.parse_args(argv)
     root, out = Path(o.runs_root), Path(o.out)
     rows = [r for d in sorted(root.iterdir()) if d.is_dir() and (r := case_row(d))] if root.is_dir() else []
@@ -189,6 +209,9 @@ def main(argv=None) -> int:
     if not o.no_pictures:
         for path in pictures(root, rows, out / "images"):
             print("wrote", path)
+    if o.update_doc:
+        update_doc(Path(o.update_doc), md, (out / "images").glob("repro_*.png"))
+        print("updated", o.update_doc)
     return 0
 
 
