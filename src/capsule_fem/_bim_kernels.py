@@ -202,8 +202,8 @@ def near_points(x, tris, f, nu, gu, gw, area3, P):
     mu nq + mv of P (3 M nq^2, 9) holds the point (columns 0-2), w_p f(x_p) (3-5) and
     w_p nu(x_p) (6-8), w_p the rule's weight times the Jacobian and f, nu the P1
     interpolants; area3[t] = A_t / 3.  These do not depend on the target, so they are made once
-    per call instead of once per (target, triangle).  Serial: O(M), a few per cent of the
-    single layer at 162 nodes, and a nested parallel launch costs more than it saves."""
+    per call instead of once per (target, triangle).  Serial: O(M), ~0.02 ms or ~10 % of the
+    single layer at 162 nodes; as a prange loop of the fused kernel it cost 8 us more (1 thread)."""
     nq = gu.shape[0]
     nq2 = nq * nq
     if P.shape[0] == 0:   # no near triangles (near_rings = 0)
