@@ -203,12 +203,9 @@ class AB2(Integrator):
         dv = v - vp
         return x + dt * (b0 * v + b1 * vp), dv, np.abs(dv).max(), np.abs(v).max()
 
-    def _watch_oscillation(self, v, t, dv=None, dmax=None, vmax=None):
+    def _watch_oscillation(self, v, t, dv, dmax, vmax):
         """The oscillation guard of the module docstring (call before v_prev moves on);
-        dv = v - v_prev and its max / max |v| when the caller has them."""
-        if dv is None:
-            dv = v - self.v_prev
-            dmax, vmax = np.abs(dv).max(), np.abs(v).max()
+        dv = v - v_prev, dmax = max |dv|, vmax = max |v| (from :meth:`_advance`)."""
         dv_prev, self._dv_prev = self._dv_prev, dv
         if dv_prev is None:
             return
