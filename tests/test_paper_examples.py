@@ -3,6 +3,7 @@ No simulation runs here (the cases take hours); the scenes are validated by the 
 loader and checked against the case list of the issue."""
 import importlib.util
 import itertools
+import json
 from pathlib import Path
 
 import numpy as np
@@ -114,3 +115,21 @@ def test_report_update_doc_replaces_only_between_markers(tmp_path):
                                "<!-- end table -->\nmiddle\n<!-- pictures -->\n"
                                "![A_Ca1.5](images/repro_A_Ca1.5.png)\n![B_Ca0.2](images/repro_B_Ca0.2.png)\n"
                                "<!-- end pictures -->\nend\n")
+
+
+def test_report_case_wall_takes_the_larger_of_log_and_run_counter(tmp_path):
+    # Bookkeeping, exact: a segment killed at a session's end is missing from run_set's log
+    # but counted by the run itself (summary.json wall_s, cumulative over resumes), and a
+    # run continued by hand is only in the counter; the report must not under-state the cost.
+    spec = importlib.util.spec_from_file_location("report", PAPER / "report.py")
+    rp = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(rp)
+    run = tmp_path / "case"
+    run.mkdir()
+    assert rp.case_wall_s(run) != rp.case_wall_s(run)          # nothing recorded: nan
+    (run / "run_set_log.json").write_text(json.dumps({"segments": [{"wall_s": 4.0}, {"wall_s": 6.0}]}))
+    assert rp.case_wall_s(run) == 10.0
+    (run / "summary.json").write_text(json.dumps({"wall_s": 25.0}))
+    assert rp.case_wall_s(run) == 25.0
+    (run / "summary.json").write_text(json.dumps({"wall_s": 3.0}))
+    assert rp.case_wall_s(run) == 10.0

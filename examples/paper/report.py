@@ -78,6 +78,26 @@ def _mode_agrees(expected: str, mode: str, theta: float) -> str:
     return "yes" if any(m in mode for m in expected.split("/")) else "no"
 
 
+def case_wall_s(run_dir: Path) -> float:
+    """Wall seconds a case has cost so far (nan if nothing says).
+
+    The larger of the run's own counter (``summary.json`` ``wall_s``: time-stepping wall
+    time summed over every segment, carried across resumes by the checkpoint) and the sum of
+    the segments in ``run_set_log.json``.  Either alone can fall short: a segment killed at
+    the end of a working session never reaches the log, and a run continued by hand is only
+    in the counter."""
+    walls = []
+    try:
+        walls.append(float(json.loads((run_dir / "summary.json").read_text())["wall_s"]))
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    try:
+        walls.append(sum(float(s["wall_s"]) for s in json.loads((run_dir / "run_set_log.json").read_text())["segments"]))
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    return max(walls) if walls else float("nan")
+
+
 def case_row(run_dir: Path) -> dict | None:
     from capsule_fem.scene import load_scene
 
@@ -90,11 +110,7 @@ def case_row(run_dir: Path) -> dict | None:
     set_name = "U" if name.startswith("U_") else name.split("_")[0]
     ca, alpha = sc.flow.capillary_number, sc.capsule.orientation_deg[1]
     exp_theta, exp_mode = paper_expectation("C" if set_name == "U" else set_name, ca, alpha)
-    try:
-        log = json.loads((run_dir / "run_set_log.json").read_text())
-        wall = sum(s["wall_s"] for s in log["segments"])
-    except (OSError, ValueError, KeyError):
-        wall = float("nan")
+    wall = case_wall_s(run_dir)
     theta = a.get("theta_bar_eq")
     theta = float("nan") if theta is None else float(theta)
     return {"case": name, "set": set_name, "mesh_level": sc.capsule.mesh_level, "capillary_number": ca,
