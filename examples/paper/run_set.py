@@ -42,6 +42,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from report import case_wall_s  # noqa: E402  (one rule for a case's cost: log or the run's own counter)
 SETS = ("A", "B", "C", "L3", "U", "all")
 RESTART_CA = 1.0
 COLUMNS = ["case", "set", "mesh_level", "bending_modulus", "viscosity_ratio", "capillary_number", "alpha_deg",
@@ -199,7 +201,7 @@ def row(case: Case, a, status: str, note: str) -> dict:
         if s.startswith("flow.capillary_number="):
             p["capillary_number"] = float(s.split("=", 1)[1])
     r = {"case": case.out.name, "set": case.name.split("_")[0], **p, "status": status, "note": note,
-         "wall_s": round(sum(s["wall_s"] for s in case.log()["segments"]), 1)}
+         "wall_s": round(case_wall_s(case.out), 1)}
     if a:
         r.update({"t_end": a["t_to"], "settled": a["settled"], "t_settled": a["t_settled"],
                   "theta_bar_eq": a["theta_bar_eq"], "theta_bar_eq_err": a["theta_bar_eq_uncertainty"],
