@@ -117,10 +117,11 @@ def test_report_update_doc_replaces_only_between_markers(tmp_path):
                                "<!-- end pictures -->\nend\n")
 
 
-def test_report_case_wall_takes_the_larger_of_log_and_run_counter(tmp_path):
+def test_report_case_wall_takes_the_largest_of_log_and_run_counters(tmp_path):
     # Bookkeeping, exact: a segment killed at a session's end is missing from run_set's log
     # but counted by the run itself (summary.json wall_s, cumulative over resumes), and a
-    # run continued by hand is only in the counter; the report must not under-state the cost.
+    # run continued by hand is only in the counter, and a segment killed after a checkpoint
+    # has its newest counter only in checkpoint.npz; the report must not under-state the cost.
     spec = importlib.util.spec_from_file_location("report", PAPER / "report.py")
     rp = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(rp)
@@ -133,3 +134,6 @@ def test_report_case_wall_takes_the_larger_of_log_and_run_counter(tmp_path):
     assert rp.case_wall_s(run) == 25.0
     (run / "summary.json").write_text(json.dumps({"wall_s": 3.0}))
     assert rp.case_wall_s(run) == 10.0
+    # a segment killed after its last checkpoint: only checkpoint.npz has the newer counter
+    np.savez(run / "checkpoint.npz", wall_s=np.array(40.0))
+    assert rp.case_wall_s(run) == 40.0

@@ -81,14 +81,20 @@ def _mode_agrees(expected: str, mode: str, theta: float) -> str:
 def case_wall_s(run_dir: Path) -> float:
     """Wall seconds a case has cost so far (nan if nothing says).
 
-    The larger of the run's own counter (``summary.json`` ``wall_s``: time-stepping wall
-    time summed over every segment, carried across resumes by the checkpoint) and the sum of
-    the segments in ``run_set_log.json``.  Either alone can fall short: a segment killed at
-    the end of a working session never reaches the log, and a run continued by hand is only
-    in the counter."""
+    The largest of the run's own counter (time-stepping wall time summed over every
+    segment, carried across resumes by the checkpoint; read from ``summary.json``, written
+    at a segment's end, and from ``checkpoint.npz``, written during it) and the sum of the
+    segments in ``run_set_log.json``.  Each alone can fall short: a segment killed at the
+    end of a working session never reaches the log nor the summary (its time up to the last
+    checkpoint is in the checkpoint), and a run continued by hand is only in the counter."""
     walls = []
     try:
         walls.append(float(json.loads((run_dir / "summary.json").read_text())["wall_s"]))
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    try:
+        with np.load(run_dir / "checkpoint.npz") as z:
+            walls.append(float(z["wall_s"]))
     except (OSError, ValueError, KeyError, TypeError):
         pass
     try:
