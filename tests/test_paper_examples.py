@@ -91,9 +91,9 @@ def test_compare_levels_windowed_theta_bar(tmp_path):
     coarse = make_run(tmp_path / "coarse", times=(0.0,), diag_times=grid, theta=lambda t: t)
     fine = make_run(tmp_path / "fine", times=(0.0,), diag_times=grid[grid <= 100.0 + 1e-9],
                     theta=lambda t: t + 1.0)
-    tb, t_last = cl.theta_bar_at(coarse, [50.0, 100.0, 150.0], 50.0)
+    t = grid
+    tb = cl.theta_bar_at(t, t.copy(), [50.0, 100.0, 150.0], 50.0)
     assert abs(tb[0] - 25.025) < 1e-9 and abs(tb[1] - 75.025) < 1e-9 and np.isnan(tb[2])
-    assert t_last == 120.0
     text = cl.table(coarse, fine, 50.0, 50.0)
     rows = [r.strip("|").split("|") for r in text.splitlines() if r.startswith("| ") and r[2].isdigit()]
     assert [float(r[0]) for r in rows] == [50.0, 100.0]        # up to the shorter run's end

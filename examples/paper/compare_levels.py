@@ -20,23 +20,20 @@ import numpy as np
 from capsule_fem.io import read_diagnostics
 
 
-def theta_bar_at(run_dir: Path, times, window: float):
-    """theta_bar over (t - window, t] at each t (NaN where the run has not reached t)."""
-    d = read_diagnostics(Path(run_dir) / "diagnostics.h5")
-    t, th = d["t"], d["theta_deg"]
+def theta_bar_at(t, theta_deg, times, window: float):
+    """theta_bar over (t - window, t] at each of ``times`` (NaN where the run has not reached it)."""
     out = []
     for T in times:
         m = (t > T - window) & (t <= T + 1e-9)
-        out.append(float(np.nanmean(th[m])) if t[-1] >= T - 1e-9 and m.any() else float("nan"))
-    return np.array(out), float(t[-1])
+        out.append(float(np.nanmean(theta_deg[m])) if t[-1] >= T - 1e-9 and m.any() else float("nan"))
+    return np.array(out)
 
 
 def table(coarse: Path, fine: Path, every: float, window: float) -> str:
-    t_end = min(read_diagnostics(coarse / "diagnostics.h5")["t"][-1],
-                read_diagnostics(fine / "diagnostics.h5")["t"][-1])
-    times = np.arange(every, t_end + 1e-9, every)
-    a, _ = theta_bar_at(coarse, times, window)
-    b, _ = theta_bar_at(fine, times, window)
+    dc, df = (read_diagnostics(d / "diagnostics.h5") for d in (coarse, fine))
+    times = np.arange(every, min(dc["t"][-1], df["t"][-1]) + 1e-9, every)
+    a = theta_bar_at(dc["t"], dc["theta_deg"], times, window)
+    b = theta_bar_at(df["t"], df["theta_deg"], times, window)
     rows = [f"{coarse.name} (coarse) vs {fine.name} (fine): theta_bar, window {window:g}",
             "", "| t | coarse (deg) | fine (deg) | fine - coarse |", "|--:|--:|--:|--:|"]
     rows += [f"| {T:g} | {x:.2f} | {y:.2f} | {y - x:+.2f} |" for T, x, y in zip(times, a, b)]
