@@ -87,20 +87,19 @@ def case_wall_s(run_dir: Path) -> float:
     segments in ``run_set_log.json``.  Each alone can fall short: a segment killed at the
     end of a working session never reaches the log nor the summary (its time up to the last
     checkpoint is in the checkpoint), and a run continued by hand is only in the counter."""
+    from capsule_fem.checkpoint import load_checkpoint
+
+    counters = (
+        lambda: json.loads((run_dir / "summary.json").read_text())["wall_s"],
+        lambda: load_checkpoint(run_dir / "checkpoint.npz")["wall_s"],
+        lambda: sum(float(s["wall_s"]) for s in json.loads((run_dir / "run_set_log.json").read_text())["segments"]),
+    )
     walls = []
-    try:
-        walls.append(float(json.loads((run_dir / "summary.json").read_text())["wall_s"]))
-    except (OSError, ValueError, KeyError, TypeError):
-        pass
-    try:
-        with np.load(run_dir / "checkpoint.npz") as z:
-            walls.append(float(z["wall_s"]))
-    except (OSError, ValueError, KeyError, TypeError):
-        pass
-    try:
-        walls.append(sum(float(s["wall_s"]) for s in json.loads((run_dir / "run_set_log.json").read_text())["segments"]))
-    except (OSError, ValueError, KeyError, TypeError):
-        pass
+    for read in counters:
+        try:
+            walls.append(float(read()))
+        except (OSError, ValueError, KeyError, TypeError):  # absent or unreadable: that source says nothing
+            pass
     return max(walls) if walls else float("nan")
 
 
