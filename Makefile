@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
-	@$(PY) -c "from capsule_fem.render import check_renderer; ok, msg = check_renderer(); print('off-screen renderer: ok' if ok else 'WARNING (pictures unavailable): ' + msg)"
+	@$(PY) -c "from capsule_fem.pictures.render import check_renderer; ok, msg = check_renderer(); print('off-screen renderer: ok' if ok else 'WARNING (pictures unavailable): ' + msg)"
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -101,8 +101,8 @@ def scene_dict(metric: str, level: int, dt_factor: float, lam: float = 1.0, t_en
 
 
 def observable(metric: str, run_dir: Path) -> dict:
-    from capsule_fem.analysis import running_average
-    from capsule_fem.io import read_diagnostics
+    from capsule_fem.post.shape import running_average
+    from capsule_fem.rundir.diagnostics import read_diagnostics
     g = read_diagnostics(run_dir / "diagnostics.h5")
     t = np.asarray(g["t"], float)
     dt = np.asarray(g["dt"], float)
@@ -137,8 +137,8 @@ def observable(metric: str, run_dir: Path) -> dict:
 
 def caps(scene) -> dict:
     """Shear and bending dt caps at the rest mesh and which is active."""
-    from capsule_fem.geometry import shortest_edge
-    from capsule_fem.model import reference_mesh
+    from capsule_fem.mesh.topology import shortest_edge
+    from capsule_fem.model.model import reference_mesh
     ref = reference_mesh(scene.capsule)
     l = shortest_edge(ref.points, ref.triangles)
     ca, kb, ts = scene.flow.capillary_number, scene.membrane.bending_modulus, scene.time
@@ -157,11 +157,11 @@ def key_of(metric, level, df, quad=None, lam=1.0, t_end=None):
 
 def run_point(metric, level, df, work: Path, quad: str | None = None, lam: float = 1.0,
               t_end: float | None = None) -> dict:
-    from capsule_fem.dynamics import InstabilityError
-    from capsule_fem.model import build_model
-    from capsule_fem.runner import Run
-    from capsule_fem.scene import parse_scene
-    from capsule_fem.stokes import StokesSolver
+    from capsule_fem.stepping.guards import InstabilityError
+    from capsule_fem.model.model import build_model
+    from capsule_fem.run.runner import Run
+    from capsule_fem.model.scene import parse_scene
+    from capsule_fem.stokes.solver import StokesSolver
 
     scene = parse_scene(scene_dict(metric, level, df, lam, t_end))
     out = work / key_of(metric, level, df, quad, lam, t_end).replace(":", "_").replace(" ", "_")
@@ -400,7 +400,7 @@ def pareto_plot(pts, refs, path: Path) -> None:
 
 
 def estimate(data, metrics, levels, dfs) -> None:
-    from capsule_fem.scene import parse_scene
+    from capsule_fem.model.scene import parse_scene
     pts = data["points"]
     print("| metric | level | dt_factor | active cap | steps | CPU s (est.) | per-step source | run? |")
     print("|--|--:|--:|--|--:|--:|--|--|")

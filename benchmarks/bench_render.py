@@ -1,12 +1,12 @@
-"""Time per off-screen frame (capsule_fem.render): a fresh window per frame
+"""Time per off-screen frame (capsule_fem.pictures.render): a fresh window per frame
 (render_mesh) against one reused window (Renderer), at the paper's 162 nodes and at
 2562 nodes.  The first frame of the process (GL context and library start-up) is
 timed and reported separately."""
 import time
 
-from capsule_fem import render
-from capsule_fem.analysis import marker_nodes
-from capsule_fem.geometry import spheroid
+from capsule_fem.pictures import render
+from capsule_fem.model.markers import marker_nodes
+from capsule_fem.mesh.shapes import spheroid
 
 REPEAT = 8
 

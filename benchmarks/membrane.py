@@ -22,9 +22,9 @@ import time
 
 import numpy as np
 
-from capsule_fem.geometry import spheroid
-from capsule_fem.laws import Skalak
-from capsule_fem.membrane import Membrane
+from capsule_fem.mesh.shapes import spheroid
+from capsule_fem.membrane.laws import Skalak
+from capsule_fem.membrane.membrane import Membrane
 
 
 def per_call(fn, min_time=0.2, repeats=5):

@@ -4,9 +4,9 @@ Run:  NUMBA_NUM_THREADS=1 .venv/bin/python benchmarks/memory.py [--steps=10] [--
 
 Each case runs in a fresh subprocess and reports ``resource.getrusage(RUSAGE_SELF).ru_maxrss``
 (peak resident set, kB on Linux) at its end:
-  imports   import capsule_fem.runner, .scene, .model, .stokes, .io (the run's imports; no kernels run)
+  imports   import capsule_fem.run.runner, .scene, .model, .stokes, .io (the run's imports; no kernels run)
   run       examples/prolate_shear.toml (AR 2, Skalak C = 10, kB 0.02, Ca 0.2) at the given mesh
-            level and lambda, through capsule_fem.runner.run for ``steps`` time steps (t_end =
+            level and lambda, through capsule_fem.run.runner.run for ``steps`` time steps (t_end =
             steps x the first dt; diagnostics at t = 0 and t_end, no VTK, one final checkpoint).
 For each run the script also lists the numpy arrays held by the StokesSolver and the Membrane
 after the run (attribute walk, nbytes) and prints the size a dense 3N x 3N float64 matrix
@@ -29,16 +29,16 @@ CHILD = r"""
 import json, resource, sys, tempfile, time
 import numpy as np
 case, level, lam, steps = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
-import capsule_fem.runner, capsule_fem.scene, capsule_fem.model, capsule_fem.stokes, capsule_fem.io
+import capsule_fem.run.runner, capsule_fem.model.scene, capsule_fem.model.model, capsule_fem.stokes.solver, capsule_fem.rundir.diagnostics
 out = {"case": case, "level": level, "lambda": lam}
 if case == "run":
     import tomllib
     from pathlib import Path
-    from capsule_fem.dynamics import adaptive_dt
-    from capsule_fem.geometry import shortest_edge
-    from capsule_fem.model import build_model, reference_mesh
-    from capsule_fem.runner import Run
-    from capsule_fem.scene import parse_scene
+    from capsule_fem.stepping.integrators import adaptive_dt
+    from capsule_fem.mesh.surface import shortest_edge
+    from capsule_fem.model.model import build_model, reference_mesh
+    from capsule_fem.run.runner import Run
+    from capsule_fem.model.scene import parse_scene
     d = tomllib.loads(Path(sys.argv[5]).read_text())
     d["capsule"]["mesh_level"] = level
     d["flow"]["viscosity_ratio"] = lam

@@ -1,4 +1,4 @@
-"""Time per rendered frame of the picture layouts (capsule_fem.sequence) on a
+"""Time per rendered frame of the picture layouts (capsule_fem.pictures.sequence) on a
 synthetic run: a rigid AR = 2 prolate spheroid turning in the shear plane, written
 with io.VTKSeries (surface + marker series, the runner's point/cell data names).
 
@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from capsule_fem import render, sequence as sq
-from capsule_fem.geometry import spheroid
-from capsule_fem.io import VTKSeries
+from capsule_fem.pictures import render, sequence as sq
+from capsule_fem.mesh.shapes import spheroid
+from capsule_fem.rundir.vtk import VTKSeries
 
 
 def make_frames(root, level, n):

@@ -73,11 +73,11 @@ def main(argv):
         elif a == "--no-step":
             do_step = False
     do_fmm = do_fmm and importlib.util.find_spec("fmm3dpy") is not None
-    from capsule_fem import _bim_kernels as bk
-    from capsule_fem.geometry import icosphere
-    from capsule_fem.stokes import StokesSolver
+    from capsule_fem.stokes import _kernels as bk
+    from capsule_fem.mesh.shapes import icosphere
+    from capsule_fem.stokes.solver import StokesSolver
     from step import Stepper, time_steps
-    from capsule_fem import _fmm
+    from capsule_fem.stokes import _fmm
     print(f"date (UTC) {time.strftime('%Y-%m-%d %H:%M', time.gmtime())}; NUMBA_NUM_THREADS="
           f"{os.environ.get('NUMBA_NUM_THREADS', 'unset')}; OMP_NUM_THREADS="
           f"{os.environ.get('OMP_NUM_THREADS', 'unset')}; load average {os.getloadavg()[0]:.2f}; "

@@ -9,7 +9,7 @@ Run:  NUMBA_NUM_THREADS=2 .venv/bin/python benchmarks/startup.py [--repeats=5]
    at 0.01... (t_end = 0.01 < diagnostics_every), a VTK frame at t = 0, a final checkpoint
    and summary.json.
 2. Its parts, measured in a fresh process each (min over repeats): bare interpreter
-   (``python -c pass``), ``import capsule_fem.cli``, ``import capsule_fem.runner`` (what the run
+   (``python -c pass``), ``import capsule_fem.cli.main``, ``import capsule_fem.run.runner`` (what the run
    command imports), then in-process: load_scene, build_model, Run set-up + the first
    diagnostics record and VTK frame (Numba cache loads), the first step (Heun), and 10 more.
 """
@@ -30,11 +30,11 @@ CLI = str(Path(PY).with_name("capsule-fem"))
 PARTS = r'''
 import time, json
 t0 = time.perf_counter()
-import capsule_fem.runner as R
-from capsule_fem.scene import load_scene
-from capsule_fem.model import build_model
-from capsule_fem.dynamics import Guards, make_integrator, adaptive_dt
-from capsule_fem.geometry import enclosed_volume, surface_area
+import capsule_fem.run.runner as R
+from capsule_fem.model.scene import load_scene
+from capsule_fem.model.model import build_model
+from capsule_fem.stepping.integrators import Guards, make_integrator, adaptive_dt
+from capsule_fem.mesh.surface import enclosed_volume, surface_area
 t1 = time.perf_counter()
 sc = load_scene("examples/prolate_shear.toml", ["time.t_end=0.01"])
 t2 = time.perf_counter()
@@ -82,9 +82,9 @@ def main(argv):
           f"median {ts[len(ts) // 2]:.2f} s")
     rows = {
         "python -c pass": [PY, "-c", "pass"],
-        "python -c 'import capsule_fem.cli'": [PY, "-c", "import capsule_fem.cli"],
-        "python -c 'import capsule_fem.runner'": [PY, "-c", "import capsule_fem.runner"],
-        "python -c 'import capsule_fem.runner, capsule_fem.io'": [PY, "-c", "import capsule_fem.runner, capsule_fem.io"],
+        "python -c 'import capsule_fem.cli.main'": [PY, "-c", "import capsule_fem.cli.main"],
+        "python -c 'import capsule_fem.run.runner'": [PY, "-c", "import capsule_fem.run.runner"],
+        "python -c 'import capsule_fem.run.runner, capsule_fem.rundir.diagnostics'": [PY, "-c", "import capsule_fem.run.runner, capsule_fem.rundir.diagnostics"],
     }
     for name, cmd in rows.items():
         print(f"  {name:55s} {min(wall(cmd, env) for _ in range(reps)):6.3f} s (process wall)")

@@ -7,7 +7,7 @@ Run:  NUMBA_NUM_THREADS=2 .venv/bin/python benchmarks/step.py [--quick] [--level
 
 Scene: examples/prolate_shear.toml (AR 2 prolate Skalak C = 10, kB = 0.02, Ca = 0.2,
 volume correction on), mesh levels 2 / 3 / 4 (162 / 642 / 2562 nodes), lambda = 1 and 5.
-The model is built with ``capsule_fem.scene.load_scene`` + ``capsule_fem.model.build_model``,
+The model is built with ``capsule_fem.model.scene.load_scene`` + ``capsule_fem.model.model.build_model``,
 and each step repeats the per-step work of ``Run.execute`` (runner.py) with diagnostics, VTK
 and checkpoints off: shortest edge + adaptive dt + ``land_on_event``, the integrator's and
 solver's history copies kept for a failure, ``integ.step(model.state_velocity, ...)`` (AB2),
@@ -54,10 +54,11 @@ class Stepper:
     """The runner's per-step work (runner.Run.execute), events and observers off."""
 
     def __init__(self, level: int, viscosity_ratio: float):
-        from capsule_fem.dynamics import Guards, make_integrator
-        from capsule_fem.geometry import enclosed_volume, surface_area
-        from capsule_fem.model import build_model
-        from capsule_fem.scene import load_scene
+        from capsule_fem.stepping.guards import Guards
+        from capsule_fem.stepping.integrators import make_integrator
+        from capsule_fem.mesh.surface import enclosed_volume, surface_area
+        from capsule_fem.model.model import build_model
+        from capsule_fem.model.scene import load_scene
 
         self.scene = load_scene(SCENE, [f"capsule.mesh_level={level}",
                                         f"flow.viscosity_ratio={viscosity_ratio}",
@@ -79,7 +80,7 @@ class Stepper:
 
     # ---------------------------------------------------------------- one step
     def step(self):
-        from capsule_fem.dynamics import adaptive_dt, land_on_event
+        from capsule_fem.stepping.timestep import adaptive_dt, land_on_event
         sc, model, integ = self.scene, self.model, self.integ
         state, t = self.state, self.t
         nodes = model.nodes(state)
@@ -97,7 +98,7 @@ class Stepper:
 
     def instrumented_step(self):
         """Same work, with perf_counter split points (membrane / solve via wrappers)."""
-        from capsule_fem.dynamics import adaptive_dt, land_on_event
+        from capsule_fem.stepping.timestep import adaptive_dt, land_on_event
         sc, model, integ, tm = self.scene, self.model, self.integ, self.timers
         pc = time.perf_counter
         t_a = pc()
@@ -184,7 +185,7 @@ def split_steps(st: Stepper, steps: int, batches: int):
 
 
 def floor_time(x, batch_time):
-    from capsule_fem import _bim_kernels as bk
+    from capsule_fem.stokes import _kernels as bk
     x = np.ascontiguousarray(x)
     g = 0.01 * np.sin(2.0 * x[:, [1, 2, 0]])
     out = np.zeros_like(x)
@@ -195,10 +196,10 @@ def first_call_times():
     """Seconds of the first step per kind of model (Numba compile, or on-disk cache load),
     and the import + build times, in this process."""
     t0 = time.perf_counter()
-    import capsule_fem.model  # noqa: F401
-    import capsule_fem.runner  # noqa: F401
+    import capsule_fem.model.model  # noqa: F401
+    import capsule_fem.run.runner  # noqa: F401
     t_imp = time.perf_counter() - t0
-    out = {"import capsule_fem.runner (s)": t_imp}
+    out = {"import capsule_fem.run.runner (s)": t_imp}
     for lam in (1.0, 5.0):
         t0 = time.perf_counter()
         st = Stepper(2, lam)
@@ -217,7 +218,7 @@ def main(argv):
     quick = "--quick" in argv
     if "--proposed" in argv:
         print("--proposed: no longer needed; the Numba bookkeeping kernels of "
-              "capsule_fem._step_kernels are now what Guards.check and Model use")
+              "capsule_fem.stepping._kernels are now what Guards.check and Model use")
     levels = (2, 3, 4)
     for a in argv:
         if a.startswith("--levels"):

@@ -16,9 +16,9 @@ import time
 import numpy as np
 
 import _timing  # benchmarks/_timing.py (this folder is on sys.path when run as a script)
-from capsule_fem import _bim_kernels as bk
-from capsule_fem.geometry import icosphere
-from capsule_fem.stokes import StokesSolver
+from capsule_fem.stokes import _kernels as bk
+from capsule_fem.mesh.shapes import icosphere
+from capsule_fem.stokes.solver import StokesSolver
 
 
 def per_call(fn, batch_time=0.01, batches=15):
@@ -136,7 +136,7 @@ def dense_vs_free():
 
     print("\ndense LU alternative (lambda = 5): assemble the deflated operator, LU-factor, solve; ms")
     import scipy.linalg as sla
-    from capsule_fem.stokes import rigid_modes
+    from capsule_fem.stokes.solver import rigid_modes
     for level in (2, 3):
         m = icosphere(level)
         x = m.points.copy()

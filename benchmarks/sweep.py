@@ -24,8 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from capsule_fem.sweep import parse_sweep
-from capsule_fem.sweep_run import open_client, run_sweep
+from capsule_fem.sweep.spec import parse_sweep
+from capsule_fem.sweep.execute import open_client, run_sweep
 
 CAS = [0.1, 0.15, 0.2, 0.25]
 
@@ -45,8 +45,8 @@ def _sweep(out: Path, t_end: float, level: int):
 
 def _warm(level: int) -> float:
     """On a worker: a tiny run, so imports and Numba cache loads are not timed later."""
-    from capsule_fem.runner import run
-    from capsule_fem.scene import parse_scene
+    from capsule_fem.run.runner import run
+    from capsule_fem.model.scene import parse_scene
 
     t0 = time.perf_counter()
     sc = parse_scene({"capsule": {"mesh_level": level}, "time": {"t_end": 0.05},

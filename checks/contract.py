@@ -1,10 +1,10 @@
 """The run contract of issue 9 (items 1 and 2), checked on one run directory.
 
 A run either completes its ``time.t_end`` or stops with an
-:class:`~capsule_fem.dynamics.InstabilityError` naming the cause, after writing
+:class:`~capsule_fem.stepping.guards.InstabilityError` naming the cause, after writing
 ``last_good.npz``; in both cases no NaN/Inf reaches ``diagnostics.h5``, the VTK
 frames or the checkpoints.  :func:`run_case` runs one scene (through
-:class:`capsule_fem.runner.Run`) under a CPU budget and :func:`inspect_run`
+:class:`capsule_fem.run.runner.Run`) under a CPU budget and :func:`inspect_run`
 reads back everything it wrote and measures what the contract is about:
 
 * outcome: ``completed`` | ``unstable`` (InstabilityError: cause, t) |
@@ -30,10 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
-from capsule_fem.dynamics import InstabilityError, adaptive_dt
-from capsule_fem.geometry import edges, enclosed_volume, surface_area
-from capsule_fem.model import reference_mesh
-from capsule_fem.scene import parse_scene
+from capsule_fem.stepping.guards import InstabilityError
+from capsule_fem.stepping.timestep import adaptive_dt
+from capsule_fem.mesh.topology import edges
+from capsule_fem.mesh.surface import enclosed_volume, surface_area
+from capsule_fem.model.model import reference_mesh
+from capsule_fem.model.scene import parse_scene
 
 # The base case of the one-at-a-time variations (issue 9 item 1, brief): the paper's
 # AR 2 prolate Skalak C = 10 capsule, kB 0.02, lambda 1, Ca 0.2, level 2, simple shear.
@@ -49,7 +51,7 @@ BASE = {
 
 # Diagnostics whose NaN is a documented value, not a failure: the orientation of a shape
 # whose gyration tensor is degenerate (a sphere) is undefined and recorded as NaN
-# (capsule_fem.analysis.orientation_angles / inclination_angle docstrings).  Counted
+# (capsule_fem.post.shape.orientation_angles / inclination_angle docstrings).  Counted
 # separately (``undefined_orientation_records``), never allowed elsewhere.
 UNDEFINED_ALLOWED = ("theta_deg", "phi_deg", "inclination_deg")
 
@@ -109,8 +111,8 @@ def _all_finite(obj) -> bool:
 def inspect_run(out: Path, tri: np.ndarray, V0: float, A0: float, x_rest: np.ndarray) -> dict:
     """Read back what a run wrote to ``out`` and measure the contract (module docstring)."""
     import pyvista as pv
-    from capsule_fem.checkpoint import load_checkpoint
-    from capsule_fem.io import read_diagnostics
+    from capsule_fem.rundir.checkpoint import load_checkpoint
+    from capsule_fem.rundir.diagnostics import read_diagnostics
 
     res = {"nan_in": []}
     min_angle = triangle_angles_min(x_rest, tri)
@@ -170,8 +172,8 @@ def inspect_run(out: Path, tri: np.ndarray, V0: float, A0: float, x_rest: np.nda
 
 def run_case(name: str, d: dict, out: Path, cpu_budget_s: float = 120.0) -> dict:
     """Run scene dict ``d`` into ``out`` (replaced) and return the contract record."""
-    from capsule_fem.model import build_model
-    from capsule_fem.runner import Run
+    from capsule_fem.model.model import build_model
+    from capsule_fem.run.runner import Run
 
     out = Path(out)
     d = scene_dict(None, d)

@@ -36,10 +36,11 @@ REPORT_TIMES = (0.0, 10.0, 50.0, 100.0, 250.0, 500.0, 750.0, 1000.0)
 
 def extract(run_dir: Path) -> dict:
     import pyvista as pv
-    from capsule_fem.geometry import enclosed_volume, surface_area
-    from capsule_fem.io import _read_pvd_entries, read_diagnostics
-    from capsule_fem.model import reference_mesh
-    from capsule_fem.scene import scene_from_toml
+    from capsule_fem.mesh.surface import enclosed_volume, surface_area
+    from capsule_fem.rundir.vtk import _read_pvd_entries
+    from capsule_fem.rundir.diagnostics import read_diagnostics
+    from capsule_fem.model.model import reference_mesh
+    from capsule_fem.model.scene import scene_from_toml
 
     sc = scene_from_toml((run_dir / "scene.toml").read_text())
     ref = reference_mesh(sc.capsule)

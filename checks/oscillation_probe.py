@@ -16,9 +16,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from stability_map import _scene  # noqa: E402
 
-import capsule_fem.dynamics as dyn  # noqa: E402
-from capsule_fem.model import build_model  # noqa: E402
-from capsule_fem.scene import parse_scene  # noqa: E402
+import capsule_fem.stepping as dyn  # noqa: E402
+from capsule_fem.model.model import build_model  # noqa: E402
+from capsule_fem.model.scene import parse_scene  # noqa: E402
 
 
 def probe(level, ca, kb, f, b, lam=1.0, nsteps=700):

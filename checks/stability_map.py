@@ -74,7 +74,7 @@ def _scene(level, ca, kb, dt_factor, bending_dt_factor, steps=STEPS):
 
 def trial(level, ca, kb, dt_factor, bending_dt_factor, runs: Path) -> dict:
     """One fixed-step run; returns the record with ``stable`` set."""
-    from capsule_fem.io import read_diagnostics
+    from capsule_fem.rundir.diagnostics import read_diagnostics
 
     d, dt, l_min = _scene(level, ca, kb, dt_factor, bending_dt_factor)
     out = runs / f"L{level}_Ca{ca:g}_kB{kb:g}_f{dt_factor:.4g}_b{bending_dt_factor:.4g}"
@@ -173,7 +173,7 @@ def bending_map(levels, runs, cas=CAS, kbs=KBS):
 def solve_costs(levels):
     """CPU seconds of numpy.linalg.solve on a dense 3N x 3N system, and of one explicit
     step (default dt, lambda 1 and lambda 5, 300 steps after the first record)."""
-    from capsule_fem.geometry import icosphere
+    from capsule_fem.mesh.shapes import icosphere
 
     rows = []
     rng = np.random.default_rng(0)

@@ -30,8 +30,8 @@ def main(argv=None) -> int:
     ap.add_argument("--t-end", type=float, default=10.0)
     args = ap.parse_args(argv)
 
-    from capsule_fem.runner import run
-    from capsule_fem.scene import load_scene
+    from capsule_fem.run.runner import run
+    from capsule_fem.model.scene import load_scene
 
     scene = load_scene(HERE / "prolate_shear.toml",
                        [f"time.t_end={args.t_end}", "output.vtk_every=0.5", "output.checkpoint_every=5.0"])
@@ -41,10 +41,10 @@ def main(argv=None) -> int:
     print(f"final: theta = {f['theta_deg']:.2f} deg, phi = {f['phi_deg']:.2f} deg, "
           f"D = {f['taylor_deformation']:.4f}, [eta] = {f['intrinsic_viscosity']:.4f}")
 
-    from capsule_fem.plots import plot_run
+    from capsule_fem.pictures.plots import plot_run
     plots = plot_run(out, out / "plots")
 
-    from capsule_fem.render import RendererUnavailable, check_renderer, snapshot
+    from capsule_fem.pictures.render import RendererUnavailable, check_renderer, snapshot
     ok, message = check_renderer()
     if not ok:
         print(f"ERROR: no PNG pictures: {message}", file=sys.stderr)
@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     except RendererUnavailable as exc:
         print(f"ERROR: no PNG pictures: {exc}", file=sys.stderr)
         return 1
-    from capsule_fem.sequence import load_frames, select_frames, sequence_image
+    from capsule_fem.pictures.sequence import load_frames, select_frames, sequence_image
     frames = load_frames(out)
     pick = select_frames([fr.t for fr in frames], count=6)
     sequence_image([frames[k] for k in pick], views=("side", "front"), color_by="tension",

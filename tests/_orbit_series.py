@@ -17,8 +17,8 @@ numerical integration of Jeffery's equation.
 """
 import numpy as np
 
-from capsule_fem.analysis import axis_angles
-from capsule_fem.geometry import spheroid_semi_axes
+from capsule_fem.post.shape import axis_angles
+from capsule_fem.mesh.shapes import spheroid_semi_axes
 
 
 def jeffery_period(r):

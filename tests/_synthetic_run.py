@@ -6,8 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from capsule_fem.geometry import spheroid, spheroid_semi_axes
-from capsule_fem.io import DiagnosticsFile, VTKSeries
+from capsule_fem.mesh.shapes import spheroid, spheroid_semi_axes
+from capsule_fem.rundir.diagnostics import DiagnosticsFile
+from capsule_fem.rundir.vtk import VTKSeries
 
 AR = 2.0
 SEMI_AXES = spheroid_semi_axes(AR)          # (a2, a2, a1), symmetry axis z

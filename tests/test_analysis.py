@@ -1,4 +1,4 @@
-"""Tests of capsule_fem.analysis against closed-form geometry and Stokes-flow results.
+"""Tests of capsule_fem.post.shape against closed-form geometry and Stokes-flow results.
 
 Why most shape tolerances are round-off: the icosphere of any level has icosahedral
 symmetry, and a symmetric rank-2 tensor invariant under the icosahedral group is a
@@ -13,9 +13,13 @@ which `test_equivalent_semi_axes_converge_at_second_order` asserts.
 import numpy as np
 import pytest
 
-from capsule_fem import analysis as an
-from capsule_fem.geometry import (enclosed_volume, gyration_tensor, icosphere, triangle_areas,
-                                  vertex_normals)
+from capsule_fem.post import shape as an
+from capsule_fem.mesh.surface import (enclosed_volume,
+    gyration_tensor,
+    triangle_areas,
+    vertex_normals)
+from capsule_fem.mesh.shapes import icosphere
+from capsule_fem.model.markers import marker_nodes
 
 LEVELS = (2, 3, 4)
 _MESHES = {}
@@ -304,7 +308,7 @@ def test_marker_nodes_on_rotated_prolate_spheroid():
     s = np.array([0.8, 0.8, 1.6])
     p = jeffery_axis(5.0, 90.0)
     pts, _ = ellipsoid(3, s, rotation_taking_z_to(p))
-    idx = an.marker_nodes(pts)
+    idx = marker_nodes(pts)
     assert len(idx) == 6 and len(set(idx.tolist())) == 6
     proj = pts @ p
     # extreme projections on the axis (ties between symmetric nodes allowed; round-off 1e-12)
@@ -325,7 +329,7 @@ def test_marker_nodes_on_rotated_prolate_spheroid():
 
 def test_marker_nodes_on_sphere_use_vorticity_axis():
     m = sphere(2)
-    idx = an.marker_nodes(m.points)
+    idx = marker_nodes(m.points)
     # documented fallback for an isotropic cloud: tips near +-z, equator in the shear plane
     assert m.points[idx[0], 2] > 0.95 and m.points[idx[1], 2] < -0.95
     assert np.abs(m.points[idx[2:], 2]).max() < 0.2   # level-2 edge ~0.3

@@ -31,10 +31,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from capsule_fem.cli import main
-from capsule_fem.geometry import icosphere
-from capsule_fem.laws import NeoHookean, Skalak, Tension
-from capsule_fem.scene import SceneError, parse_scene, scene_from_toml, scene_to_toml
+from capsule_fem.cli.main import main
+from capsule_fem.mesh.shapes import icosphere
+from capsule_fem.membrane.laws import NeoHookean, Skalak, Tension
+from capsule_fem.model.scene import SceneError, parse_scene, scene_from_toml, scene_to_toml
 
 TINY = """
 [capsule]
@@ -171,7 +171,7 @@ def _mesh_cases():
 
 
 def ico_edges(t):
-    from capsule_fem.geometry import edges
+    from capsule_fem.mesh.topology import edges
     return edges(t)
 
 
@@ -323,7 +323,7 @@ def test_case_count():
 
 def _console():
     exe = Path(sys.executable).with_name("capsule-fem")
-    return [str(exe)] if exe.exists() else [sys.executable, "-m", "capsule_fem.cli"]
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "capsule_fem"]
 
 
 @pytest.mark.parametrize("case", ["ca-nan", "mesh-open"])

@@ -8,10 +8,10 @@ integrated loads are tested.
 import numpy as np
 import pytest
 
-from capsule_fem.bending import discrete_curvatures, reference_bending
-from capsule_fem.geometry import icosphere, spheroid, spheroid_semi_axes
-from capsule_fem.laws import Skalak
-from capsule_fem.membrane import Membrane
+from capsule_fem.membrane.bending import discrete_curvatures, reference_bending
+from capsule_fem.mesh.shapes import icosphere, spheroid, spheroid_semi_axes
+from capsule_fem.membrane.laws import Skalak
+from capsule_fem.membrane.membrane import Membrane
 
 from _rigid import rigid_fit
 from _fd import minus_energy_gradient
@@ -67,7 +67,7 @@ def test_angle_deficits_match_direct_sum():
     rng = np.random.default_rng(3)
     x = m.points + 0.4 * m.shortest_edge() * rng.standard_normal(m.points.shape)
     c = discrete_curvatures(x, m.triangles)
-    from capsule_fem.bending import reference_curvatures
+    from capsule_fem.membrane.bending import reference_curvatures
     deficit = reference_curvatures(x, m.triangles)[4]
     assert (deficit < -0.05).any() and (deficit > 0.05).any()
     np.testing.assert_allclose(c.deficit, deficit, rtol=0, atol=1e-12)
@@ -337,6 +337,6 @@ def test_balanced_rest_shape_is_force_free_and_balanced_shear_unchanged():
     shear_only = Membrane(m, Skalak(10.0), 0.0)
     F = shear_only.nodal_forces(x)
     G = F.copy()
-    from capsule_fem._membrane_kernels import remove_rigid_load
+    from capsule_fem.membrane._kernels import remove_rigid_load
     remove_rigid_load(np.ascontiguousarray(x), G)
     assert np.abs(G - F).max() < 1e-12 * np.abs(F).max()

@@ -1,4 +1,4 @@
-"""``capsule-fem analyze`` (capsule_fem.cli_analysis) on a synthetic run directory: a rigid
+"""``capsule-fem analyze`` (capsule_fem.cli.analyze) on a synthetic run directory: a rigid
 AR = 2 spheroid tumbling on its Jeffery orbit (Jeffery 1922, period 2 pi (r + 1/r),
 DESIGN.md section 5) with a particle stress of known mean, written with the project's
 own diagnostics writer."""
@@ -8,8 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from capsule_fem.cli_analysis import add_analyze_parser
-from capsule_fem.io import DiagnosticsFile
+from capsule_fem.cli.analyze import add_analyze_parser
+from capsule_fem.rundir.diagnostics import DiagnosticsFile
 
 from _orbit_series import angles_of, jeffery_axis, jeffery_period, rigid_markers
 

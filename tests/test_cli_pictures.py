@@ -1,4 +1,4 @@
-"""The ``render`` and ``plot`` subcommands (capsule_fem.cli_pictures), registered on a
+"""The ``render`` and ``plot`` subcommands (capsule_fem.cli.pictures), registered on a
 parser built here as the lead's cli.py does: outputs written, exit code 2 with a
 one-line message naming the problem for bad input."""
 import argparse
@@ -7,7 +7,8 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-from capsule_fem import cli_pictures, render
+from capsule_fem.cli import pictures as cli_pictures
+from capsule_fem.pictures import render
 
 from _synthetic_run import make_run
 
@@ -58,7 +59,7 @@ def test_render_sequence_default(run, tmp_path):
     img = iio.imread(tmp_path / "sequence.png")
     # default: 6 evenly spread frames, capped at the 5 stored; views side and front; 4 px gaps;
     # a coloured sequence adds one colour bar strip (sequence module docstring)
-    from capsule_fem.sequence import COLORBAR_WIDTH
+    from capsule_fem.pictures.sequence import COLORBAR_WIDTH
     assert img.shape[:2] == (2 * 128 + 4, 5 * 160 + 4 * 4 + 4 + COLORBAR_WIDTH)
     assert img[..., :3].reshape(-1, 3).std(axis=0).min() > 20    # non-blank (test_render.py bound)
 

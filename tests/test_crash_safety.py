@@ -30,9 +30,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from capsule_fem.checkpoint import PAUSE_ENV, load_checkpoint
-from capsule_fem.cli import main
-from capsule_fem.io import read_diagnostics, read_series
+from capsule_fem.rundir.checkpoint import PAUSE_ENV, load_checkpoint
+from capsule_fem.cli.main import main
+from capsule_fem.rundir.diagnostics import read_diagnostics
+from capsule_fem.rundir.vtk import read_series
 
 # prolate AR 1.5, level 1 (42 nodes), no bending: ~80 steps, a few seconds per run
 SCENE = """
@@ -57,7 +58,7 @@ TOL = 1e-12  # see the module docstring
 
 def _console():
     exe = Path(sys.executable).with_name("capsule-fem")
-    return [str(exe)] if exe.exists() else [sys.executable, "-m", "capsule_fem.cli"]
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "capsule_fem"]
 
 
 @pytest.fixture(scope="module")
@@ -203,7 +204,7 @@ def test_full_disk_during_checkpoint(scene_file, reference, tmp_path, capsys, mo
 
 
 def test_full_disk_during_diagnostics(scene_file, reference, tmp_path, capsys, monkeypatch):
-    from capsule_fem import io
+    from capsule_fem.rundir import diagnostics as io
     out = tmp_path / "run"
     real = io.DiagnosticsFile.append
     calls = {"n": 0}
@@ -296,8 +297,8 @@ def test_second_run_on_the_same_directory_is_refused(scene_file, tmp_path, capsy
 
 def test_lock_is_released_after_a_run_in_process(scene_file, tmp_path):
     # a finished (or failed) run releases the lock: two runs in a row in one process
-    from capsule_fem.runner import Run
-    from capsule_fem.scene import load_scene
+    from capsule_fem.run.runner import Run
+    from capsule_fem.model.scene import load_scene
     sc = load_scene(scene_file, ["time.t_end=0.02"])
     Run(sc, tmp_path / "r", quiet=True).execute()
     Run(load_scene(scene_file, ["time.t_end=0.04"]), tmp_path / "r", resume=True, quiet=True).execute()

@@ -7,12 +7,14 @@ pre-asymptotic constant that a three-point fit still sees.
 import numpy as np
 import pytest
 
-from capsule_fem.dynamics import (AB2, RK2, Guards, InstabilityError, ab2_coefficients, adaptive_dt,
-                                  land_on_event, make_integrator)
-from capsule_fem.geometry import enclosed_volume, icosphere, spheroid, surface_area, vertex_normals
-from capsule_fem.kinematics import (incidence_operator, interpolate_on_surface, locate_on_surface,
-                                    nodal_area_vectors, regularised_velocity, remove_volume_flux,
-                                    umbrella_operator)
+from capsule_fem.stepping.integrators import AB2, RK2, ab2_coefficients, make_integrator
+from capsule_fem.stepping.guards import Guards, InstabilityError
+from capsule_fem.stepping.timestep import adaptive_dt, land_on_event
+from capsule_fem.mesh.surface import enclosed_volume, surface_area, vertex_normals
+from capsule_fem.mesh.shapes import icosphere, spheroid
+from capsule_fem.mesh.topology import incidence_operator, umbrella_operator
+from capsule_fem.model.markers import interpolate_on_surface, locate_on_surface
+from capsule_fem.model.motion import nodal_area_vectors, regularised_velocity, remove_volume_flux
 
 
 # ----------------------------------------------------------------------------- ODE test problem
@@ -197,7 +199,7 @@ def test_guard_non_finite(sphere):
 
 def _jumped(sphere):
     """Node 0 pushed across its ring (twice the way to a neighbour): triangles turn over."""
-    from capsule_fem.geometry import edges
+    from capsule_fem.mesh.topology import edges
     e = edges(sphere.triangles)
     nb = e[e[:, 0] == 0][0, 1]
     x = sphere.points.copy()
@@ -276,7 +278,7 @@ def test_regularised_velocity_keeps_normal_part(sphere):
 
 def test_regularisation_evens_out_edges(sphere):
     # tangentially scrambled nodes on the sphere relax towards a more uniform mesh
-    from capsule_fem.geometry import edge_lengths
+    from capsule_fem.mesh.topology import edge_lengths
     rng = np.random.default_rng(2)
     x = sphere.points + 0.03 * rng.standard_normal(sphere.points.shape)
     x /= np.linalg.norm(x, axis=1)[:, None]
@@ -307,7 +309,7 @@ def test_linear_flows_are_the_gradient_applied_to_the_points():
     # u_i = L_ij x_j (flows.py docstring): simple shear (y, 0, 0) and planar extension
     # (x, -y, 0) by definition, and a general traceless L against the matrix product, for
     # contiguous points, a strided view and a single point (float64 round-off: 1e-15)
-    from capsule_fem.flows import LinearFlow, PlanarExtension, SimpleShear
+    from capsule_fem.stokes.flows import LinearFlow, PlanarExtension, SimpleShear
     rng = np.random.default_rng(3)
     x = rng.normal(size=(40, 3))
     np.testing.assert_array_equal(SimpleShear(2.0).velocity(x), np.stack([2.0 * x[:, 1], 0 * x[:, 0], 0 * x[:, 0]], 1))

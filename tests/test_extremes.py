@@ -37,7 +37,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "checks"))
 from contract import contract_violations, run_case, scene_dict  # noqa: E402
 
-from capsule_fem.checkpoint import load_checkpoint  # noqa: E402
+from capsule_fem.rundir.checkpoint import load_checkpoint  # noqa: E402
 
 
 def _case(changes, t_end, n_out=4):
@@ -166,7 +166,8 @@ def test_ab2_oscillation_guard_fires_past_the_limit(z):
     """AB2 on dx/dt = -omega x is stable for dt omega <= 1 (its parasitic root is -1
     there); at dt omega = 1.2 the root is -1.27, the stiff component reverses every step
     and overtakes the unit flow velocity within ~20 steps: the guard must raise."""
-    from capsule_fem.dynamics import AB2, InstabilityError
+    from capsule_fem.stepping.integrators import AB2
+    from capsule_fem.stepping.guards import InstabilityError
 
     dt = 0.01
     f, integ = _stiff_rotation(z / dt), AB2()
@@ -184,7 +185,7 @@ def test_ab2_oscillation_guard_quiet_inside_the_limit(z):
     """dt omega < 1: the stiff component decays (parasitic root -0.39 .. -0.99), the
     step-to-step velocity change stays far below half the flow velocity: no error in
     2000 steps, and the rotation is integrated as usual (|x| kept to AB2's O(dt^2))."""
-    from capsule_fem.dynamics import AB2
+    from capsule_fem.stepping.integrators import AB2
 
     dt = 0.01
     f, integ = _stiff_rotation(z / dt), AB2()

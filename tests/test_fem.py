@@ -6,10 +6,14 @@ Tolerances: identities exact in exact arithmetic are checked to float64 round-of
 import numpy as np
 import pytest
 
-from capsule_fem import _membrane_kernels as K
-from capsule_fem.bending import discrete_curvatures
-from capsule_fem.fem import ReferenceSurface, stiffness_matrix, surface_basis, surface_mesh
-from capsule_fem.geometry import icosphere, spheroid, triangle_areas, triangle_normals
+from capsule_fem.membrane import _kernels as K
+from capsule_fem.membrane.bending import discrete_curvatures
+from capsule_fem.membrane.fem import (ReferenceSurface,
+    stiffness_matrix,
+    surface_basis,
+    surface_mesh)
+from capsule_fem.mesh.shapes import icosphere, spheroid
+from capsule_fem.mesh.surface import triangle_areas, triangle_normals
 
 
 def deformed(level, seed=0):

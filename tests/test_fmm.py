@@ -1,4 +1,4 @@
-"""Optional FMM backend (capsule_fem._fmm, StokesSolver(backend="fmm")) against the dense sums.
+"""Optional FMM backend (capsule_fem.stokes._fmm, StokesSolver(backend="fmm")) against the dense sums.
 
 Tolerance source throughout: ``eps`` is the FMM's requested relative precision (FMM3D's
 tolerance on the relative l2 error of each summed potential); the dense Numba sums are exact to
@@ -18,11 +18,11 @@ import sys
 import numpy as np
 import pytest
 
-from capsule_fem import _bim_kernels as bk
-from capsule_fem.flows import LinearFlow
-from capsule_fem.geometry import icosphere, spheroid
-from capsule_fem.kernels import stokeslet_apply, stresslet_apply
-from capsule_fem.stokes import StokesSolver
+from capsule_fem.stokes import _kernels as bk
+from capsule_fem.stokes.flows import LinearFlow
+from capsule_fem.mesh.shapes import icosphere, spheroid
+from capsule_fem.stokes.greens import stokeslet_apply, stresslet_apply
+from capsule_fem.stokes.solver import StokesSolver
 
 REASON = ("fmm3dpy is not installed: the optional FMM backend is NOT tested "
           "(pip install 'capsule-fem[fmm]')")
@@ -51,7 +51,7 @@ def test_fmm_sums_match_our_kernels_exactly_at_small_n(fmm3dpy):
     # r = target - source; ours use r = source - target and T = -6 rrr/r^5: _fmm scales both by
     # +8 pi.  Oracle: the numpy kernels in an explicit double loop.  200 points: FMM3D sums
     # directly, so round-off (eps 1e-12 requested, 1e-11 allowed).
-    from capsule_fem import _fmm
+    from capsule_fem.stokes import _fmm
     rng = np.random.default_rng(0)
     n = 200
     x, g, q, a = (rng.standard_normal((n, 3)) for _ in range(4))
@@ -70,7 +70,7 @@ def test_fmm_expansions_meet_requested_precision(fmm3dpy):
     # 2000 random points in a unit cube: FMM3D uses its expansions at eps = 1e-6 (the error is
     # 4e-7 to 7e-7, far above round-off).  Bound: 10 eps, relative l2 (the FMM's precision
     # target; factor 10 for the norm and the points).
-    from capsule_fem import _fmm
+    from capsule_fem.stokes import _fmm
     rng = np.random.default_rng(3)
     n, eps = 2000, 1e-6
     x, g, a = rng.random((n, 3)), rng.standard_normal((n, 3)), rng.standard_normal((n, 3))

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from capsule_fem import geometry as g
-from capsule_fem.geometry import MeshError
+from capsule_fem import mesh as g
+from capsule_fem.mesh.validation import MeshError
 
 
 @pytest.mark.parametrize("level, nodes", [(0, 12), (1, 42), (2, 162), (3, 642), (4, 2562), (5, 10242)])

@@ -1,4 +1,4 @@
-"""Round trips and crash safety of capsule_fem.io (values are stored exactly: float64)."""
+"""Round trips and crash safety of capsule_fem.rundir.diagnostics (values are stored exactly: float64)."""
 import json
 import os
 import signal
@@ -12,9 +12,10 @@ import h5py
 import numpy as np
 import pytest
 
-from capsule_fem.geometry import icosphere
-from capsule_fem.io import (DIAGNOSTICS_ATTRS, DiagnosticsFile, VTKSeries, read_diagnostics,
-                            read_series, write_json_atomic)
+from capsule_fem.mesh.shapes import icosphere
+from capsule_fem.rundir.diagnostics import DIAGNOSTICS_ATTRS, DiagnosticsFile, read_diagnostics
+from capsule_fem.rundir.vtk import VTKSeries, read_series
+from capsule_fem.rundir.atomic import write_json_atomic
 
 
 def record(i, k=6):
@@ -126,7 +127,7 @@ def test_truncate_and_resume_leave_no_duplicate_times(tmp_path):
 
 WRITER = textwrap.dedent("""
     import sys, numpy as np
-    from capsule_fem.io import DiagnosticsFile
+    from capsule_fem.rundir.diagnostics import DiagnosticsFile
     d = DiagnosticsFile(sys.argv[1])
     i = 0
     while True:

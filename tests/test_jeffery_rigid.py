@@ -13,8 +13,8 @@ cannot see an error in the double layer that vanishes by symmetry on a sphere; t
 import numpy as np
 import pytest
 
-from capsule_fem.geometry import spheroid
-from capsule_fem.stokes import StokesSolver
+from capsule_fem.mesh.shapes import spheroid
+from capsule_fem.stokes.solver import StokesSolver
 
 from _rigid import rigid_fit
 

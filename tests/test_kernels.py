@@ -1,7 +1,7 @@
 """Stokes kernels and the Numba quadrature against an independent, slow numpy quadrature.
 
 The numpy reference below is written triangle by triangle, straight from the rule stated in
-capsule_fem._bim_kernels (vertex rule far, Duffy from the target vertex on its own triangles,
+capsule_fem.stokes._kernels (vertex rule far, Duffy from the target vertex on its own triangles,
 conical Gauss rule from the nearest vertex on the near triangles; each target integrates its
 own density f - c_i nu, c_i = f_i . nu_i / |nu_i|^2 with the unit vertex normals nu, the
 normal-load subtraction), without the point-sum / correction split the Numba code uses.  Same rule, independent arithmetic: agreement to 1e-10
@@ -10,11 +10,16 @@ relative is float64 round-off accumulated over a few thousand terms.
 import numpy as np
 import pytest
 
-from capsule_fem import _bim_kernels as bk
-from capsule_fem.geometry import icosphere, spheroid
-from capsule_fem.kernels import (stokeslet, stresslet, stokeslet_apply, stresslet_apply,
-                                 stokeslet_dot, stresslet_dot)
-from capsule_fem.stokes import StokesSolver, gauss_legendre_01
+from capsule_fem.stokes import _kernels as bk
+from capsule_fem.mesh.shapes import icosphere, spheroid
+from capsule_fem.stokes.greens import (stokeslet,
+    stresslet,
+    stokeslet_apply,
+    stresslet_apply,
+    stokeslet_dot,
+    stresslet_dot)
+from capsule_fem.stokes.solver import StokesSolver
+from capsule_fem.stokes.quadrature import gauss_legendre_01
 
 RNG = np.random.default_rng(7)
 

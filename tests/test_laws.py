@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import brentq
 
-from capsule_fem.laws import NeoHookean, Skalak, Tension, invariants
+from capsule_fem.membrane.laws import NeoHookean, Skalak, Tension, invariants
 
 RTOL = 1e-12
 ELASTIC = [Skalak(1.0), Skalak(10.0), NeoHookean()]

@@ -8,11 +8,12 @@ O(h^2) flat-triangle error).
 import numpy as np
 import pytest
 
-from capsule_fem.bending import discrete_curvatures
-from capsule_fem.fem import elastic_energy
-from capsule_fem.geometry import icosphere, spheroid, surface_area
-from capsule_fem.laws import NeoHookean, Skalak, Tension
-from capsule_fem.membrane import Membrane
+from capsule_fem.membrane.bending import discrete_curvatures
+from capsule_fem.membrane.fem import elastic_energy
+from capsule_fem.mesh.shapes import icosphere, spheroid
+from capsule_fem.mesh.surface import surface_area
+from capsule_fem.membrane.laws import NeoHookean, Skalak, Tension
+from capsule_fem.membrane.membrane import Membrane
 
 from _fd import minus_energy_gradient
 

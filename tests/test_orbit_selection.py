@@ -10,12 +10,12 @@ default) and with the variational load it rolls (5.1 -> 3.0).  docs/reproduction
 import numpy as np
 import pytest
 
-from capsule_fem.io import read_diagnostics
-from capsule_fem.membrane import Membrane
-from capsule_fem.model import build_model
-from capsule_fem.orbits import theta_bar
-from capsule_fem.runner import Run
-from capsule_fem.scene import parse_scene
+from capsule_fem.rundir.diagnostics import read_diagnostics
+from capsule_fem.membrane.membrane import Membrane
+from capsule_fem.model.model import build_model
+from capsule_fem.post.orbits import theta_bar
+from capsule_fem.run.runner import Run
+from capsule_fem.model.scene import parse_scene
 
 pytestmark = pytest.mark.slow
 

@@ -1,4 +1,4 @@
-"""Orbit analysis (capsule_fem.orbits) on synthetic series with known answers.
+"""Orbit analysis (capsule_fem.post.orbits) on synthetic series with known answers.
 
 Jeffery orbits (Jeffery 1922; closed form derived in tests/_orbit_series.py) give the
 period exactly: T = 2 pi (r + 1/r) (DESIGN.md section 5).  Mode tests use series built
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from capsule_fem import orbits as ob
+from capsule_fem.post import orbits as ob
 
 from _orbit_series import (angles_of, in_plane_axis, jeffery_axis, jeffery_period, rigid_markers,
                            rolling_markers, tank_treading_markers, tilted_axis)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from capsule_fem.scene import load_scene
+from capsule_fem.model.scene import load_scene
 
 PAPER = Path(__file__).resolve().parents[1] / "examples" / "paper"
 
@@ -135,7 +135,7 @@ def test_report_case_wall_takes_the_largest_of_log_and_run_counters(tmp_path):
     (run / "summary.json").write_text(json.dumps({"wall_s": 3.0}))
     assert rp.case_wall_s(run) == 10.0
     # a segment killed after its last checkpoint: only checkpoint.npz has the newer counter
-    from capsule_fem.checkpoint import save_checkpoint
+    from capsule_fem.rundir.checkpoint import save_checkpoint
     save_checkpoint(run / "checkpoint.npz", state=np.zeros(3), t=1.0, dt=0.1, step=10, scene_toml="",
                     wall_s=40.0)
     assert rp.case_wall_s(run) == 40.0

@@ -1,4 +1,4 @@
-"""Plots (capsule_fem.plots): files written and non-empty; the run table; the
+"""Plots (capsule_fem.pictures.plots): files written and non-empty; the run table; the
 bifurcation-diagram content (branches, alpha_c intervals, unstable solutions) for the
 paper's Fig. 7a scenario."""
 import math
@@ -7,7 +7,7 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-from capsule_fem import plots
+from capsule_fem.pictures import plots
 
 from _synthetic_run import make_run
 

@@ -11,9 +11,15 @@ import tomllib
 import numpy as np
 import pytest
 
-from capsule_fem.cli import main
-from capsule_fem.scene import (Scene, SceneError, apply_overrides, load_scene, parse_scene,
-                               scene_from_toml, scene_to_dict, scene_to_toml)
+from capsule_fem.cli.main import main
+from capsule_fem.model.scene import (Scene,
+    SceneError,
+    apply_overrides,
+    load_scene,
+    parse_scene,
+    scene_from_toml,
+    scene_to_dict,
+    scene_to_toml)
 
 # documented preset values (docs/performance.md section 5): (mesh_level, dt_factor)
 DOCUMENTED = {"draft": (2, 0.05), "paper": (2, 0.02), "converged": (3, 0.02)}
@@ -93,10 +99,10 @@ def test_bad_value_through_cli_exits_2_with_one_line(tmp_path, capsys):
 def test_draft_run_end_to_end_and_resume(tmp_path):
     """A short accuracy = "draft" run completes, records the preset and uses its dt_factor,
     and a resume (longer t_end) of it is accepted and reproduces the scene."""
-    from capsule_fem.geometry import shortest_edge
-    from capsule_fem.io import read_diagnostics
-    from capsule_fem.model import reference_mesh
-    from capsule_fem.runner import run
+    from capsule_fem.mesh.topology import shortest_edge
+    from capsule_fem.rundir.diagnostics import read_diagnostics
+    from capsule_fem.model.model import reference_mesh
+    from capsule_fem.run.runner import run
 
     text = ('accuracy = "draft"\n[capsule]\nshape = "sphere"\n[membrane]\nbending_modulus = 0.0\n'
             '[flow]\ncapillary_number = 0.1\n[time]\nt_end = 0.2\nvolume_correction = true\n'

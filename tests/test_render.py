@@ -1,13 +1,13 @@
 """Off-screen rendering: works without a display, images carry the scene where the
-documented cameras put it (capsule_fem.render module docstring)."""
+documented cameras put it (capsule_fem.pictures.render module docstring)."""
 import os
 
 import numpy as np
 import pytest
 
-from capsule_fem import render
-from capsule_fem.geometry import icosphere
-from capsule_fem.io import VTKSeries
+from capsule_fem.pictures import render
+from capsule_fem.mesh.shapes import icosphere
+from capsule_fem.rundir.vtk import VTKSeries
 
 EXTENT = 2.0
 W, H = 320, 240

@@ -1,4 +1,4 @@
-"""Period averages of the particle stress (capsule_fem.rheology) on synthetic signals.
+"""Period averages of the particle stress (capsule_fem.post.rheology) on synthetic signals.
 
 The averages integrate the piecewise-linear interpolant of the samples, so against a
 smooth signal their error is bounded by the linear interpolation error
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.stats import t as student_t
 
-from capsule_fem import rheology as rh
+from capsule_fem.post import rheology as rh
 
 
 def periodic(t, mean, P, a=0.7, b=0.3):
@@ -128,8 +128,9 @@ def test_particle_stress_sums_equal_the_p1_formula_term_by_term():
     # analysis.particle_stress (compiled) against the docstring's formula written out with
     # numpy: A/12 [sum_a f_a x_a^T + (sum f)(sum x)^T] + (lambda - 1) A (mean u n^T + n mean u^T),
     # over V; random loads and velocities on a perturbed AR-2 spheroid (round-off: 1e-13).
-    from capsule_fem.analysis import particle_stress
-    from capsule_fem.geometry import enclosed_volume, spheroid, volume_centroid
+    from capsule_fem.post.shape import particle_stress
+    from capsule_fem.mesh.surface import enclosed_volume, volume_centroid
+    from capsule_fem.mesh.shapes import spheroid
     rng = np.random.default_rng(11)
     m = spheroid(2.0, 2)
     x = m.points + 0.02 * rng.normal(size=m.points.shape) + np.array([0.3, -0.2, 0.1])

@@ -11,14 +11,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from capsule_fem.analysis import orientation_angles
-from capsule_fem.checkpoint import load_checkpoint
-from capsule_fem.cli import main
-from capsule_fem.dynamics import InstabilityError
-from capsule_fem.io import read_diagnostics, read_series
-from capsule_fem.model import build_model, rotation_to_axis
-from capsule_fem.runner import Run, RunError, run
-from capsule_fem.scene import load_scene, parse_scene, scene_to_toml
+from capsule_fem.post.shape import orientation_angles
+from capsule_fem.rundir.checkpoint import load_checkpoint
+from capsule_fem.cli.main import main
+from capsule_fem.stepping.guards import InstabilityError
+from capsule_fem.rundir.diagnostics import read_diagnostics
+from capsule_fem.rundir.vtk import read_series
+from capsule_fem.model.model import build_model, rotation_to_axis
+from capsule_fem.run.runner import Run, RunError, run
+from capsule_fem.model.scene import load_scene, parse_scene, scene_to_toml
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -240,7 +241,7 @@ def test_rk2_scheme_agrees_with_ab2(reference_run, tmp_path):
 
 
 def test_drop_markers_tracked_separately(tmp_path):
-    from capsule_fem.kinematics import locate_on_surface
+    from capsule_fem.model.markers import locate_on_surface
     sc = parse_scene({"capsule": {"shape": "sphere", "mesh_level": 1},
                       "membrane": {"law": "tension", "bending_modulus": 0.0},
                       "flow": {"capillary_number": 0.1},
@@ -332,7 +333,7 @@ def test_sigkill_loses_at_most_one_checkpoint_interval(tmp_path):
                                     "output.vtk_every": 0.1})
     out = tmp_path / "killed"
     exe = Path(sys.executable).with_name("capsule-fem")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "capsule_fem.cli"]
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "capsule_fem"]
     proc = subprocess.Popen(cmd + ["run", str(scene), "--out", str(out), "--quiet"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
@@ -369,7 +370,7 @@ def test_sigkill_loses_at_most_one_checkpoint_interval(tmp_path):
 def test_cli_console_script_smoke(tmp_path):
     scene = _write_scene(tmp_path)
     exe = Path(sys.executable).with_name("capsule-fem")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "capsule_fem.cli"]
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "capsule_fem"]
     r = subprocess.run(cmd + ["run", str(scene), "--out", str(tmp_path / "o"), "--set", "time.t_end=0.05"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
@@ -387,8 +388,8 @@ def test_a_non_finite_diagnostics_record_is_an_instability_not_an_output():
     # is appended; orientation angles may be NaN by design (round shapes have no long axis)
     import numpy as np
 
-    from capsule_fem.dynamics import InstabilityError
-    from capsule_fem.runner import _check_record_finite
+    from capsule_fem.stepping.guards import InstabilityError
+    from capsule_fem.run.runner import _check_record_finite
 
     good = {"t": 1.0, "theta_deg": float("nan"), "phi_deg": float("nan"), "volume": 4.18,
             "particle_stress": np.eye(3)}

@@ -5,7 +5,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from capsule_fem.scene import Scene, SceneError, apply_overrides, load_scene, parse_scene, scene_to_toml
+from capsule_fem.model.scene import (Scene,
+    SceneError,
+    apply_overrides,
+    load_scene,
+    parse_scene,
+    scene_to_toml)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -83,7 +88,9 @@ def test_bad_input_names_key_and_allowed_values(data, key, allowed):
 
 
 def test_mesh_file_relative_to_scene_and_validated(tmp_path):
-    from capsule_fem.geometry import SurfaceMesh, icosphere, save_mesh
+    from capsule_fem.mesh.surface import SurfaceMesh
+    from capsule_fem.mesh.shapes import icosphere
+    from capsule_fem.mesh.files import save_mesh
     sub = tmp_path / "meshes"
     sub.mkdir()
     save_mesh(icosphere(1), sub / "ball.vtu")

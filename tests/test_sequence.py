@@ -1,4 +1,4 @@
-"""Time-sequence pictures and movies (capsule_fem.sequence): tile layout and size,
+"""Time-sequence pictures and movies (capsule_fem.pictures.sequence): tile layout and size,
 markers where the documented cameras put them, non-blank tiles, shared colour limits,
 movies readable back with the right number of frames, frame selection and the
 message for a missing colour array."""
@@ -6,7 +6,7 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-from capsule_fem import render, sequence as sq
+from capsule_fem.pictures import render, sequence as sq
 
 from _synthetic_run import A1, make_run, tip
 

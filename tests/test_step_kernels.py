@@ -1,14 +1,17 @@
-"""The per-step bookkeeping kernels (capsule_fem._step_kernels) against the numpy expressions
+"""The per-step bookkeeping kernels (capsule_fem.stepping._kernels) against the numpy expressions
 they replace (dynamics.Guards, kinematics.remove_volume_flux, Model.shortest_edge).
 Tolerances: float64 round-off of sums over O(10^3) terms (1e-12 relative)."""
 import numpy as np
 import pytest
 
-from capsule_fem import _step_kernels as sk
-from capsule_fem.dynamics import Guards, InstabilityError
-from capsule_fem.geometry import edges, enclosed_volume, spheroid, surface_area
-from capsule_fem.kinematics import incidence_operator
-from capsule_fem.kinematics import remove_volume_flux as remove_np
+from capsule_fem.model import _kernels as mk
+from capsule_fem.stepping import _kernels as sk
+from capsule_fem.stepping.guards import Guards, InstabilityError
+from capsule_fem.mesh.topology import edges
+from capsule_fem.mesh.surface import enclosed_volume, surface_area
+from capsule_fem.mesh.shapes import spheroid
+from capsule_fem.mesh.topology import incidence_operator
+from capsule_fem.model.motion import remove_volume_flux as remove_np
 
 
 def _mesh():
@@ -22,7 +25,7 @@ def test_volume_flux_kernel_equals_numpy():
     v = np.cos(2 * x) + 0.1
     ref = remove_np(x, m.triangles, v, incidence_operator(m.triangles, len(x)))
     out = np.empty_like(v)
-    sk.remove_volume_flux(x, m.triangles.astype(np.int64), v, np.empty_like(x), out)
+    mk.remove_volume_flux(x, m.triangles.astype(np.int64), v, np.empty_like(x), out)
     assert np.abs(out - ref).max() <= 1e-12 * np.abs(ref).max()
 
 
@@ -45,7 +48,7 @@ def test_shortest_edge_kernel_equals_numpy():
     m, x = _mesh()
     e = edges(m.triangles)
     d = np.linalg.norm(x[e[:, 1]] - x[e[:, 0]], axis=1).min()
-    assert sk.shortest_edge(x, e.astype(np.int64)) == pytest.approx(d, rel=1e-14)
+    assert mk.shortest_edge(x, e.astype(np.int64)) == pytest.approx(d, rel=1e-14)
 
 
 def test_guard_scan_volume_area_and_flags():

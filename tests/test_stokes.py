@@ -2,7 +2,7 @@
 of levels 2, 3, 4 (fit of log(err) against log(h), h = mean edge length), physics checks for
 lambda in {0.01, 0.2, 1, 5, 100}, exactness properties, invariances, flows.
 
-Expected orders (quadrature of capsule_fem._bim_kernels): flat triangles and P1 densities
+Expected orders (quadrature of capsule_fem.stokes._kernels): flat triangles and P1 densities
 make smooth single-layer integrands O(h^2); the far-field vertex rule leaves an O(h) error
 from triangles at distance d ~ h (error A h^2 / d^3 per triangle, summed over the surface,
 ~ h).  The solver's normal-load subtraction (S[f](x_i) = S[f - (f_i . n_i) n](x_i), exact
@@ -13,10 +13,11 @@ Order thresholds are the measured orders less a margin of ~0.3 (recorded in each
 import numpy as np
 import pytest
 
-from capsule_fem import _bim_kernels as bk
-from capsule_fem.flows import LinearFlow, PlanarExtension, SimpleShear
-from capsule_fem.geometry import edge_lengths, icosphere, spheroid
-from capsule_fem.stokes import StokesSolver, rigid_modes
+from capsule_fem.stokes import _kernels as bk
+from capsule_fem.stokes.flows import LinearFlow, PlanarExtension, SimpleShear
+from capsule_fem.mesh.topology import edge_lengths
+from capsule_fem.mesh.shapes import icosphere, spheroid
+from capsule_fem.stokes.solver import StokesSolver, rigid_modes
 
 LEVELS = (2, 3, 4)
 ZERO_FLOW = LinearFlow(np.zeros((3, 3)))

@@ -18,12 +18,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from capsule_fem.checkpoint import load_checkpoint
-from capsule_fem.cli_sweep import add_sweep_parser
-from capsule_fem.io import read_diagnostics, read_series
-from capsule_fem.sweep import load_sweep, parse_sweep
-from capsule_fem.sweep_run import open_client, run_sweep
-from capsule_fem.sweep_task import STATUS_FILE, supports_continuation
+from capsule_fem.rundir.checkpoint import load_checkpoint
+from capsule_fem.cli.sweep import add_sweep_parser
+from capsule_fem.rundir.diagnostics import read_diagnostics
+from capsule_fem.rundir.vtk import read_series
+from capsule_fem.sweep.spec import load_sweep, parse_sweep
+from capsule_fem.sweep.execute import open_client, run_sweep
+from capsule_fem.sweep.task import STATUS_FILE, supports_continuation
 
 # float64 round-off on times that the runner lands on exactly (runner.py docstring)
 T_RTOL = 1e-12
@@ -166,7 +167,7 @@ def test_dry_run_lists_the_runs_and_writes_nothing(tmp_path, capsys):
 
 
 def _table(tmp_path):
-    from capsule_fem.sweep_results import write_results
+    from capsule_fem.sweep.results import write_results
     sweep = parse_sweep({"sweep": {"out": str(tmp_path)},
                          "axes": {"flow.capillary_number": [0.2, 0.3], "membrane.skalak_C": [1.0]}}, "s")
     rows = [{"run_id": rid, "status": "completed" if i == 0 else "pending", "capillary_number": 0.2 + 0.1 * i,
@@ -177,7 +178,7 @@ def _table(tmp_path):
 
 
 def test_results_table_csv(tmp_path):
-    from capsule_fem.sweep_results import columns
+    from capsule_fem.sweep.results import columns
     sweep = _table(tmp_path)
     back = _rows(tmp_path)
     # the swept key without a standard column gets its own; NaN is an empty cell
@@ -279,7 +280,8 @@ def test_killed_worker_does_not_stop_the_sweep(tmp_path, client):
 
 
 def test_failures_are_recorded_retried_boundedly_and_not_rerun_when_deterministic(tmp_path, client):
-    from capsule_fem.geometry import icosphere, save_mesh
+    from capsule_fem.mesh.shapes import icosphere
+    from capsule_fem.mesh.files import save_mesh
     mesh = tmp_path / "ball.vtk"
     save_mesh(icosphere(1), mesh)
     body = TINY + f"""
@@ -326,11 +328,11 @@ def test_raising_t_end_resumes_finished_runs(tmp_path, client):
 
 # ------------------------------------------------------------------------ continuation
 @pytest.mark.skipif(not supports_continuation(),
-                    reason="CONTINUATION NOT TESTED: capsule_fem.runner.run has no initial_state_from "
+                    reason="CONTINUATION NOT TESTED: capsule_fem.run.runner.run has no initial_state_from "
                            "keyword yet (the lead adds it); chains cannot run until then")
 def test_continuation_chain_starts_each_run_from_the_previous_final_state(tmp_path, client):
-    from capsule_fem.model import build_model
-    from capsule_fem.scene import load_scene, parse_scene
+    from capsule_fem.model.model import build_model
+    from capsule_fem.model.scene import load_scene, parse_scene
 
     body = TINY.replace('shape = "sphere"', 'shape = "prolate"').replace("vtk_every = 0.0", "vtk_every = 0.5")
     p = _write(tmp_path, body + """

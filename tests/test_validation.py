@@ -16,10 +16,10 @@ except in the test that measures the drift.
 import numpy as np
 import pytest
 
-from capsule_fem.analysis import intrinsic_viscosity_and_normal_stresses
-from capsule_fem.io import read_diagnostics
-from capsule_fem.runner import run
-from capsule_fem.scene import parse_scene
+from capsule_fem.post.shape import intrinsic_viscosity_and_normal_stresses
+from capsule_fem.rundir.diagnostics import read_diagnostics
+from capsule_fem.run.runner import run
+from capsule_fem.model.scene import parse_scene
 
 
 def _run(tmp_path, name, capsule, membrane, flow, time, every=0.05):

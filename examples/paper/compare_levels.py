@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from capsule_fem.io import read_diagnostics
+from capsule_fem.rundir.diagnostics import read_diagnostics
 
 
 def theta_bar_at(t, theta_deg, times, window: float):

@@ -87,7 +87,7 @@ def case_wall_s(run_dir: Path) -> float:
     segments in ``run_set_log.json``.  Each alone can fall short: a segment killed at the
     end of a working session never reaches the log nor the summary (its time up to the last
     checkpoint is in the checkpoint), and a run continued by hand is only in the counter."""
-    from capsule_fem.checkpoint import load_checkpoint
+    from capsule_fem.rundir.checkpoint import load_checkpoint
 
     counters = (
         lambda: json.loads((run_dir / "summary.json").read_text())["wall_s"],
@@ -104,7 +104,7 @@ def case_wall_s(run_dir: Path) -> float:
 
 
 def case_row(run_dir: Path) -> dict | None:
-    from capsule_fem.scene import load_scene
+    from capsule_fem.model.scene import load_scene
 
     a_path = run_dir / "analysis.json"
     if not a_path.is_file() or not (run_dir / "scene.toml").is_file():
@@ -152,7 +152,7 @@ def markdown(rows) -> str:
 
 
 def pictures(root: Path, rows, images: Path) -> list[Path]:
-    from capsule_fem.plots import load_run, plot_bifurcation, plot_theta_bar
+    from capsule_fem.pictures.plots import load_run, plot_bifurcation, plot_theta_bar
 
     made = []
     groups = {}

@@ -18,7 +18,7 @@ or a glob over the scene names in this folder (e.g. 'C_*Ca0.65*').
 
 Each case runs with ``capsule-fem run`` (a subprocess) in RUNS_ROOT/NAME, first to
 ``--t-min``, then resumed (``--resume --set time.t_end=...``, checkpoints every 10 time
-units) in chunks of ``--chunk`` until :func:`capsule_fem.cli_analysis.analyze_run` says
+units) in chunks of ``--chunk`` until :func:`capsule_fem.post.analyze.analyze_run` says
 theta_bar has settled or ``--t-max`` is reached.  Interrupted (Ctrl-C, end of a working
 session), the script can simply be started again: it resumes every case from its last
 checkpoint.  Each case's wall time is accumulated in RUNS_ROOT/NAME/run_set_log.json.
@@ -88,7 +88,7 @@ def capsule_fem_command() -> list[str]:
     if exe.is_file():
         return [str(exe)]
     found = shutil.which("capsule-fem")
-    return [found] if found else [sys.executable, "-m", "capsule_fem.cli"]
+    return [found] if found else [sys.executable, "-m", "capsule_fem"]
 
 
 # ----------------------------------------------------------------------------- running
@@ -107,7 +107,7 @@ class Case:
             return {"segments": []}
 
     def _append_log(self, seg):
-        from capsule_fem.io import write_json_atomic
+        from capsule_fem.rundir.atomic import write_json_atomic
         lg = self.log()
         lg["segments"].append(seg)
         write_json_atomic(self.log_path, lg)
@@ -117,7 +117,7 @@ class Case:
         ck = self.out / "checkpoint.npz"
         if not ck.is_file():
             return 0.0
-        from capsule_fem.checkpoint import CheckpointError, load_checkpoint
+        from capsule_fem.rundir.checkpoint import CheckpointError, load_checkpoint
         try:
             return float(load_checkpoint(ck)["t"])
         except (CheckpointError, OSError, KeyError, ValueError):
@@ -139,8 +139,8 @@ class Case:
         return cmd
 
     def analyze(self):
-        from capsule_fem.cli_analysis import AnalyzeError, analyze_run
-        from capsule_fem.io import write_json_atomic
+        from capsule_fem.post.analyze import AnalyzeError, analyze_run
+        from capsule_fem.rundir.atomic import write_json_atomic
         try:
             a = analyze_run(self.out, window=50.0)
         except AnalyzeError as exc:

@@ -1,0 +1,92 @@
+"""``capsule-fem analyze RUN_DIR``: orbit plateau, mode, period and averaged rheology.
+
+    capsule-fem analyze RUN_DIR [--window 50] [--span 100] [--tol-deg 2] [--json PATH] [--quiet]
+
+Reads ``RUN_DIR/diagnostics.h5`` (safe while the run is still writing it), prints a
+short report and writes ``RUN_DIR/analysis.json`` (or ``--json PATH``) with
+theta_bar_eq and its uncertainty (null while theta_bar has not settled), the orbit
+mode, the period, and [eta], N1, N2 with their standard errors over whole periods.
+Exit codes: 0 success, 2 bad input (not a run directory, unreadable diagnostics), with
+a one-line message on stderr.  The lead wires :func:`add_analyze_parser` into
+:mod:`capsule_fem.cli.main`.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+from capsule_fem.post.analyze import AnalyzeError, analyze_run
+
+__all__ = ["add_analyze_parser", "cmd_analyze",]
+
+EXIT_OK, EXIT_BAD_INPUT = 0, 2
+
+
+def _fmt(v, spec=".4g"):
+    return "n/a" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
+
+
+def _report(a: dict) -> str:
+    lines = [f"run: {a['run_dir']} (t = {a['t_from']:g} .. {a['t_to']:g}, {a['records']} records, "
+             f"window {a['window']:g})"]
+    if a["settled"]:
+        lines.append(f"theta_bar_eq = {_fmt(a['theta_bar_eq'])} +- {_fmt(a['theta_bar_eq_uncertainty'], '.2g')} deg "
+                     f"(settled by t = {_fmt(a['t_settled'], '.4g')})")
+    else:
+        reason = a["details"]["orbit"]["plateau"]["reason"]
+        lines.append(f"theta_bar not settled yet: {reason}; theta_bar(t_end) = {_fmt(a['theta_bar_last'])} deg")
+    lines.append(f"mode: {a['mode']}; {a['details']['orbit']['orbit']['reason']}")
+    lines.append(f"period: {_fmt(a['period'])} ({a['period_source']}, {_fmt(a['period_cycles'], 'g')} cycles)")
+    ra = a["rheology_average"]
+    if ra:
+        lines.append("[eta] = {} +- {}, N1 = {} +- {}, N2 = {} +- {} (over {} {} of {}, t = {:g} .. {:g})".format(
+            _fmt(a["intrinsic_viscosity"]), _fmt(a["intrinsic_viscosity_stderr"], ".2g"),
+            _fmt(a["N1"]), _fmt(a["N1_stderr"], ".2g"), _fmt(a["N2"]), _fmt(a["N2_stderr"], ".2g"),
+            ra["count"], ra["kind"], _fmt(ra["length"]), ra["t_from"], ra["t_to"]))
+    else:
+        lines.append("rheology: no particle_stress in the diagnostics")
+    return "\n".join(lines)
+
+
+def cmd_analyze(args) -> int:
+    """Handler of ``capsule-fem analyze`` (argparse namespace in, exit code out)."""
+    from capsule_fem.rundir.atomic import write_json_atomic
+
+    run_dir = Path(args.run_dir)
+    try:
+        a = analyze_run(run_dir, window=args.window, span=getattr(args, "span", None),
+                        tol_deg=getattr(args, "tol_deg", None))
+    except AnalyzeError as exc:
+        print(f"capsule-fem analyze: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    dest = Path(args.json) if args.json else run_dir / "analysis.json"
+    try:
+        write_json_atomic(dest, a)
+    except OSError as exc:
+        print(f"capsule-fem analyze: error: cannot write {dest}: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if not getattr(args, "quiet", False):
+        print(_report(a))
+        print(f"wrote {dest}")
+    return EXIT_OK
+
+
+def add_analyze_parser(subparsers) -> None:
+    """Register ``analyze`` on an argparse ``subparsers`` object (handler via set_defaults)."""
+    p = subparsers.add_parser(
+        "analyze", help="orbit mode, theta_bar plateau and averaged rheology of a run",
+        description="Analyse RUN_DIR/diagnostics.h5: running average theta_bar (window t_avg), "
+                    "its plateau, the orbit mode of the last window, the period, and [eta], N1, N2 "
+                    "averaged over whole periods; writes RUN_DIR/analysis.json.")
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory (holds diagnostics.h5)")
+    p.add_argument("--window", type=float, default=50.0, metavar="T",
+                   help="running-average window t_avg (default 50, paper Section III.A)")
+    p.add_argument("--span", type=float, default=None, metavar="T",
+                   help="span over which theta_bar must stay flat to count as settled (default 100)")
+    p.add_argument("--tol-deg", dest="tol_deg", type=float, default=None, metavar="DEG",
+                   help="plateau tolerance, half-range of theta_bar over the span (default 2)")
+    p.add_argument("--json", metavar="PATH", default=None,
+                   help="where to write the JSON (default RUN_DIR/analysis.json)")
+    p.add_argument("--quiet", action="store_true", help="write the JSON only, print nothing")
+    p.set_defaults(func=cmd_analyze)

@@ -1,0 +1,182 @@
+"""The membrane: shear/area elasticity (P1 FEM, total Lagrangian) + Helfrich bending.
+
+Conventions
+-----------
+* G = 1 units: forces in G a, force densities in G, energies in G a^2,
+  ``bending_modulus`` = K_B / (a^2 G).  The runner divides loads by Ca.
+* Load sign: ``force_density`` is f_m = -dE/dx per unit area, the load the
+  membrane puts on the fluid (DESIGN.md section 1).  Per node it is the nodal
+  force divided by the lumped P1 nodal area of the CURRENT configuration
+  (sum of A_t / 3 over the adjacent triangles), so sum_i f_i A_i = total force.
+* Outward normal n; mean curvature from Delta_s x = 2 H n (H = -1/R on a sphere).
+* Shear forces: exact gradient of the discrete elastic energy (Charrier et al.
+  1989; :mod:`capsule_fem.membrane.fem`).  Bending forces: Meyer et al. pointwise load times
+  the lumped area (:mod:`capsule_fem.membrane.bending`).
+* The time loop calls :meth:`Membrane.force_density`, one fused Numba call on
+  preallocated arrays; :meth:`Membrane.nodal_forces_skfem` is the scikit-fem
+  assembly of record for the elastic part (tested equal).
+* For the drop law :class:`~capsule_fem.membrane.laws.Tension` the surface energy
+  tension * area is reported under ``"tension"`` and ``"shear"`` is 0.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import _kernels as _k
+from .bending import Helfrich, discrete_curvatures, reference_bending
+from .fem import ReferenceSurface, elastic_residual
+from .laws import MembraneLaw
+
+__all__ = ["Membrane"]
+
+
+class Membrane:
+    """Elastic (and optionally bending) membrane on a fixed-connectivity triangulation.
+
+    Parameters
+    ----------
+    reference_mesh : object with ``.points`` (N, 3) and ``.triangles`` (M, 3)
+        (outward CCW), the stress-free reference configuration.
+    law : :class:`~capsule_fem.membrane.laws.MembraneLaw` (Skalak, NeoHookean, Tension).
+    bending_modulus : K_B / (a^2 G); 0 switches bending off (no bending work at all).
+    spontaneous_curvature : c0 = -2 H0; a number, an (N,) array at the material
+        points, or ``"rest"`` (c0 = -2 H of the reference mesh: force-free rest shape).
+    bending_force : ``"balanced"`` (default: the paper's Meyer/Kumar-Graham pointwise load
+        with its spurious net force and torque removed), ``"pointwise"`` (the same load
+        uncorrected) or ``"variational"`` (exact gradient of the discrete bending
+        energy); see :class:`~capsule_fem.membrane.bending.Helfrich`.
+    """
+
+    def __init__(self, reference_mesh, law: MembraneLaw, bending_modulus: float = 0.0,
+                 spontaneous_curvature="rest", bending_force: str = "balanced"):
+        if not isinstance(law, MembraneLaw):
+            raise TypeError(f"law must be a capsule_fem.membrane.laws law, got {type(law).__name__}")
+        kb = float(bending_modulus)
+        if not np.isfinite(kb) or kb < 0:
+            raise ValueError(f"bending_modulus must be finite and >= 0, got {bending_modulus!r}")
+        self.law = law
+        self.bending_modulus = kb
+        self.points0 = np.ascontiguousarray(reference_mesh.points, float)
+        self.triangles = np.ascontiguousarray(reference_mesh.triangles, np.int64)
+        n, m = self.points0.shape[0], self.triangles.shape[0]
+        self.n_points = n
+        ref = ReferenceSurface.build(self.points0, self.triangles)
+        self._ref = ref
+        self._area0 = ref.area0
+        self._grad0 = ref.grad0
+        self._code = np.int64(law.kernel_code)
+        self._params = np.ascontiguousarray(law.kernel_params, float)
+        self._force = np.empty((n, 3))
+        self._density = np.empty((n, 3))
+        self._lumped = np.empty(n)
+        if kb > 0:
+            self.bending = Helfrich(self.points0, self.triangles, kb, spontaneous_curvature,
+                                    bending_force)
+            self._c0 = self.bending.c0
+            self._kind = np.int64(self.bending.kind)
+            self._ws = self.bending.workspace()
+        else:
+            self.bending = None
+            self._c0 = np.zeros(n)
+            self._kind = np.int64(0)
+            # unused 1-element work arrays keep the fused kernel's signature fixed
+            self._ws = (np.empty((1, 3)), np.empty(1), np.empty((1, 3)), np.empty((1, 3)),
+                        np.empty(1), np.empty(1), np.empty(1), np.empty(1), np.empty(1), np.empty(1),
+                        np.empty((1, 3)), np.empty((1, 3)), np.empty(1))
+        self._args_tail = (self._density, self._force, self._lumped) + self._ws
+
+    @property
+    def spontaneous_curvature(self):
+        """c0 at the nodes (N,), or None without bending."""
+        return None if self.bending is None else self._c0
+
+    def _x(self, points):
+        x = np.asarray(points, dtype=np.float64)
+        if x.shape != (self.n_points, 3):
+            raise ValueError(f"points must have shape ({self.n_points}, 3), got {x.shape}")
+        return x if x.flags.c_contiguous else np.ascontiguousarray(x)
+
+    # ------------------------------------------------------------------ loads
+    def force_density(self, points, out=None):
+        """f_m (N, 3): nodal force / lumped current P1 area (G units), Numba path.
+
+        Returns a new array, or fills and returns ``out`` (N, 3) when given.
+        """
+        _k.membrane_force_density(self._x(points), self.triangles, self._area0, self._grad0,
+                                  self._code, self._params, self.bending_modulus, self._kind,
+                                  self._c0, *self._args_tail)
+        if out is not None:
+            out[...] = self._density
+            return out
+        return self._density.copy()
+
+    def nodal_forces(self, points):
+        """Nodal forces -dE/dx (N, 3) (a new array), Numba path."""
+        self.force_density(points)
+        return self._force.copy()
+
+    def lumped_areas(self, points):
+        """Lumped P1 nodal areas of the current configuration (N,)."""
+        out = np.empty(self.n_points)
+        _k.lumped_areas(self._x(points), self.triangles, out)
+        return out
+
+    def nodal_forces_skfem(self, points):
+        """Assembly of record: elastic forces by the scikit-fem LinearForm, plus the
+        pointwise bending forces by the numpy/skfem-stiffness oracle (N, 3).  (The
+        variational bending force has no skfem counterpart; it is checked against finite
+        differences of the energy instead.)"""
+        x = self._x(points)
+        f = -elastic_residual(self._ref, x, self.law)
+        if self.bending is not None:
+            if self.bending.kind != 1:
+                raise NotImplementedError("the skfem oracle covers the pointwise bending load only")
+            fb, _ = reference_bending(x, self.triangles, self.bending_modulus, self._c0)
+            f += fb
+        return f
+
+    def force_density_skfem(self, points):
+        x = self._x(points)
+        return self.nodal_forces_skfem(x) / self.lumped_areas(x)[:, None]
+
+    # ------------------------------------------------------------- diagnostics
+    def invariants(self, points):
+        """Per-triangle (I1, I2) of the current configuration, (M,) each."""
+        x = self._x(points)
+        m = self.triangles.shape[0]
+        I1, I2 = np.empty(m), np.empty(m)
+        _k.triangle_invariants(x, self.triangles, self._grad0, I1, I2)   # C = F^T F per triangle
+        return I1, I2
+
+    def principal_stretches(self, points):
+        """(M, 2) principal stretches l1 >= l2 of each triangle."""
+        I1, I2 = self.invariants(points)
+        s = I1 + 2.0                       # l1^2 + l2^2
+        p = I2 + 1.0                       # l1^2 l2^2
+        disc = np.sqrt(np.maximum(s * s - 4.0 * p, 0.0))
+        return np.stack([np.sqrt(0.5 * (s + disc)), np.sqrt(np.maximum(0.5 * (s - disc), 0.0))], axis=1)
+
+    def principal_tensions(self, points):
+        """(M, 2) principal Cauchy tensions (T1, T2) per deformed length, G units."""
+        lam = self.principal_stretches(points)
+        T1, T2 = self.law.tensions(lam[:, 0], lam[:, 1])
+        return np.stack([T1, T2], axis=1)
+
+    def mean_curvature(self, points):
+        """Discrete mean curvature H at the nodes (N,); H = -1/R on a sphere (outward n)."""
+        return discrete_curvatures(self._x(points), self.triangles).mean
+
+    def energy(self, points):
+        """Named energy terms (G a^2): "shear", "bending", "total" (+ "tension" for a drop)."""
+        x = self._x(points)
+        I1, I2 = self.invariants(x)
+        e_el = float(np.sum(self.law.energy_invariants(I1, I2) * self._area0))
+        out = {}
+        if self.law.elastic:
+            out["shear"] = e_el
+        else:
+            out["tension"] = e_el
+            out["shear"] = 0.0
+        out["bending"] = 0.0 if self.bending is None else self.bending.energy(x)
+        out["total"] = e_el + out["bending"]
+        return out

@@ -1,0 +1,309 @@
+"""The model a scene asks for: reference mesh, membrane, Stokes solver, kinematics.
+
+:func:`build_model` turns a validated :class:`~capsule_fem.model.scene.Scene` into a
+:class:`Model` holding only the terms the scene needs (no bending object at
+kB = 0, no double layer at lambda = 1, no mesh regularisation for elastic
+membranes).  The model exposes the integrated *state*: an (n, 3) array of the
+node positions, followed, for a drop only, by the separately tracked marker
+points (elastic membranes are material surfaces, so their markers are nodes).
+
+Units: lengths a, time 1/gammadot.  The membrane gives loads in G units (sigma
+for a drop); the model divides them by the capillary number to get viscous units
+(mu gammadot) before the Stokes solve.
+
+Orientation: spheroids are built with their symmetry axis along z and rotated so
+that axis becomes ``p = (sin th sin ph, sin th cos ph, cos th)`` for
+``orientation_deg = [phi0, theta0]`` (DESIGN.md section 1) by
+``R = Rz(90 deg - phi0) Ry(theta0)``.  For an oblate spheroid p is the (short)
+symmetry axis.  A mesh file is used as given (units a) and rotated the same way
+(its z axis goes to p).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from capsule_fem.mesh.files import load_mesh
+from capsule_fem.mesh.shapes import icosphere, spheroid
+from capsule_fem.mesh.surface import SurfaceMesh
+from capsule_fem.mesh.topology import edges, incidence_operator, umbrella_operator
+
+from . import _kernels as _mk
+from .markers import interpolate_on_surface, locate_on_surface
+from .motion import regularised_velocity
+
+__all__ = ["Model", "build_model", "rotation_to_axis", "reference_mesh"]
+
+
+def rotation_to_axis(phi_deg: float, theta_deg: float) -> np.ndarray:
+    """Rotation R with R e_z = (sin th sin ph, sin th cos ph, cos th)."""
+    th, ph = np.radians(theta_deg), np.radians(phi_deg)
+    b = 0.5 * np.pi - ph
+    ry = np.array([[np.cos(th), 0.0, np.sin(th)], [0.0, 1.0, 0.0], [-np.sin(th), 0.0, np.cos(th)]])
+    rz = np.array([[np.cos(b), -np.sin(b), 0.0], [np.sin(b), np.cos(b), 0.0], [0.0, 0.0, 1.0]])
+    return rz @ ry
+
+
+def reference_mesh(capsule) -> SurfaceMesh:
+    """The rotated rest shape of a ``[capsule]`` section."""
+    shape = capsule.shape
+    if shape == "sphere":
+        mesh = icosphere(capsule.mesh_level)
+    elif shape in ("prolate", "oblate"):
+        if capsule.aspect_ratio == 1.0:
+            mesh = icosphere(capsule.mesh_level)
+        else:
+            mesh = spheroid(capsule.aspect_ratio, capsule.mesh_level, kind=shape)
+    else:
+        mesh = load_mesh(shape)
+    phi0, theta0 = capsule.orientation_deg
+    rot = rotation_to_axis(phi0, theta0)
+    return SurfaceMesh(mesh.points @ rot.T, mesh.triangles, mesh.name)
+
+
+def _law(membrane):
+    from capsule_fem.membrane.laws import NeoHookean, Skalak, Tension
+    if membrane.law == "skalak":
+        return Skalak(C=membrane.skalak_C)
+    if membrane.law == "neo-hookean":
+        return NeoHookean()
+    return Tension(tension=1.0)
+
+
+def _flow(flow):
+    from capsule_fem.stokes.flows import PlanarExtension, SimpleShear
+    return SimpleShear(shear_rate=1.0) if flow.kind == "simple-shear" else PlanarExtension(rate=1.0)
+
+
+@dataclass
+class Model:
+    """Physics of one scene; see the module docstring.
+
+    Attributes: ``reference`` (rotated rest mesh), ``membrane``, ``solver``,
+    ``capillary_number``, ``viscosity_ratio``, ``is_drop``, ``marker_nodes``
+    (node indices of the initial markers), ``regularization`` (drop only).
+    """
+
+    reference: SurfaceMesh
+    membrane: object
+    solver: object
+    capillary_number: float
+    viscosity_ratio: float
+    bending_modulus: float
+    is_drop: bool
+    marker_nodes: np.ndarray
+    regularization: float = 0.0
+    volume_correction: bool = False
+    law_name: str = ""
+    flow_name: str = ""
+    _umbrella: object = field(default=None, repr=False)
+    _edges: np.ndarray = field(default=None, repr=False)
+    _incidence: object = field(default=None, repr=False)
+    # (nodes, t, f, u, solver state after the solve, iterations) of the last observe()
+    _observed: tuple = field(default=None, repr=False)
+
+    def __post_init__(self):
+        self._edges = edges(self.reference.triangles)
+        self._incidence = incidence_operator(self.reference.triangles, self.n_nodes)
+        if self.is_drop:
+            self._umbrella = umbrella_operator(self.reference.triangles, self.n_nodes)
+
+    # ----------------------------------------------------------------- state
+    @property
+    def n_nodes(self) -> int:
+        return self.reference.n_points
+
+    @property
+    def triangles(self) -> np.ndarray:
+        return self.reference.triangles
+
+    def initial_state(self) -> np.ndarray:
+        x = self.reference.points.copy()
+        if self.is_drop:
+            return np.vstack([x, x[self.marker_nodes]])
+        return x
+
+    def nodes(self, state) -> np.ndarray:
+        """Node positions (for an elastic membrane the state itself, not a copy)."""
+        return state[: self.n_nodes] if self.is_drop else state
+
+    def markers(self, state) -> np.ndarray:
+        if self.is_drop:
+            return state[self.n_nodes:]
+        return state[self.marker_nodes]
+
+    def shortest_edge(self, state) -> float:
+        return float(_mk.shortest_edge(np.ascontiguousarray(state[: self.n_nodes]), self._edges))
+
+    def _remove_volume_flux(self, nodes, v):
+        # Numba form of kinematics.remove_volume_flux (tested equal in test_step_kernels)
+        x = np.ascontiguousarray(nodes, dtype=np.float64)
+        vv = np.ascontiguousarray(v, dtype=np.float64)
+        out = np.empty_like(vv)
+        _mk.remove_volume_flux(x, self.triangles, vv, np.empty_like(x), out)
+        return out
+
+    # ------------------------------------------------------------- velocities
+    def load_and_velocity(self, nodes, t: float = 0.0):
+        """(f_m / Ca, u): membrane load on the fluid (viscous units) and the full
+        fluid velocity at the nodes, both (N, 3).
+
+        If :meth:`observe` saw exactly these nodes at this t since the last call, its result
+        is returned and the solver's warm start advanced as this solve would have advanced
+        it (bitwise the same: the same solve from the same warm start)."""
+        obs, self._observed = self._observed, None
+        if obs is not None and obs[1] == t and np.array_equal(obs[0], nodes):
+            self.solver.set_warm_start(obs[4], iterations=obs[5])
+            return obs[2], obs[3]
+        f = self.membrane.force_density(nodes) / self.capillary_number
+        u = self.solver.velocity(nodes, f, t)
+        return f, u
+
+    def observe(self, nodes, t: float = 0.0):
+        """(f_m / Ca, u) like :meth:`load_and_velocity`, for observers (diagnostics, VTK):
+        the solver's warm start is left as it was, so a run's states do not depend on what
+        it records, and the result is kept for the time step that starts at the same state
+        (one solve per recorded state instead of two)."""
+        obs = self._observed
+        if obs is not None and obs[1] == t and np.array_equal(obs[0], nodes):
+            return obs[2], obs[3]
+        saved = self.solver_state()
+        f, u = self.load_and_velocity(nodes, t)
+        self._observed = (np.array(nodes), t, f, u, self.solver_state(),
+                          self.solver.last_iterations)
+        self.restore_solver_state(saved)
+        return f, u
+
+    def velocity(self, points, t: float = 0.0) -> np.ndarray:
+        """Full fluid velocity at the node positions ``points`` (N, 3)."""
+        return self.load_and_velocity(points, t)[1]
+
+    def state_velocity(self, state, t: float = 0.0) -> np.ndarray:
+        """d(state)/dt: nodes with u (elastic) or u.n n + regularisation (drop),
+        minus the spurious volume flux when ``volume_correction`` is on; drop markers
+        with the full velocity interpolated on the surface."""
+        n = self.n_nodes
+        nodes = state[:n]
+        u = self.velocity(nodes, t)
+        if not self.is_drop:
+            if self.volume_correction:
+                u = self._remove_volume_flux(nodes, u)
+            return u
+        if self.volume_correction:
+            # the markers must see the same correction as the surface they ride on
+            u = self._remove_volume_flux(nodes, u)
+        w = regularised_velocity(nodes, self.triangles, u, self._umbrella, self.regularization,
+                                 self._incidence)
+        if self.volume_correction:  # the tangential term may carry a little flux too
+            w = self._remove_volume_flux(nodes, w)
+        um = interpolate_on_surface(nodes, self.triangles, u, state[n:])
+        return np.vstack([w, um])
+
+    def project_markers(self, state) -> np.ndarray:
+        """Drop only: put the separately tracked markers back onto the discrete surface
+        (their P1-interpolated velocity lets them drift off it by the chord error, about
+        0.04 a after 10 strain units at level 2).  Modifies and returns ``state``."""
+        if self.is_drop:
+            n = self.n_nodes
+            nodes = state[:n]
+            tri, bary = locate_on_surface(nodes, self.triangles, state[n:])
+            state[n:] = np.einsum("kj,kjd->kd", bary, nodes[self.triangles[tri]])
+        return state
+
+    # --------------------------------------------------- solver warm start (restart)
+    def solver_state(self):
+        """What the Stokes solver carries between calls (its GMRES warm start) or None."""
+        return self.solver.warm_start
+
+    def restore_solver_state(self, w) -> None:
+        """Put back a warm start saved by :meth:`solver_state` (None: no warm start)."""
+        self.solver.set_warm_start(w)
+
+    def measure_velocity_cost(self, repeats: int = 3) -> float:
+        """Wall seconds of one velocity evaluation at the rest shape (after one warm-up
+        call that also loads Numba's compiled kernels).  The solver's warm start is
+        restored afterwards, so measuring never changes a run's results."""
+        import time
+        saved = self.solver_state()
+        x = self.initial_state()
+        self.state_velocity(x, 0.0)
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            self.state_velocity(x, 0.0)
+        cost = (time.perf_counter() - t0) / repeats
+        self.restore_solver_state(saved)
+        return cost
+
+    # ------------------------------------------------------------ description
+    def describe(self, scheme: str = "ab2", measured_s: float | None = None) -> str:
+        """Printable list of the active terms and the expected cost per step
+        (``measured_s``: a measured cost of one velocity evaluation, if known)."""
+        n = self.n_nodes
+        lines = [f"mesh: {self.reference.name}, {n} nodes, {self.reference.n_triangles} triangles"]
+        if self.is_drop:
+            lines.append("membrane: constant tension (drop); nodes move with u.n plus tangential "
+                         f"mesh regularisation (rate {self.regularization:g}); markers tracked "
+                         "separately")
+        else:
+            lines.append(f"membrane: {self.law_name} shear/area elasticity (P1 FEM)")
+        if self.bending_modulus > 0:
+            lines.append(f"bending: Helfrich, kB = {self.bending_modulus:g}")
+        else:
+            lines.append("bending: off (kB = 0)")
+        lam = self.viscosity_ratio
+        if lam == 1.0:
+            lines.append(f"fluid: {self.flow_name}, lambda = 1: single layer only")
+        else:
+            lines.append(f"fluid: {self.flow_name}, lambda = {lam:g}: single layer + double layer "
+                         "(GMRES, warm-started)")
+        # costs from DESIGN.md section 2 on this 2-core machine: dense Stokeslet sum
+        # ~0.06 ms at 162 nodes, scaling as N^2; membrane forces ~0.05 ms at 162, as N.
+        stokes_ms = 0.06 * (n / 162.0) ** 2
+        if lam != 1.0:
+            stokes_ms *= 6.0  # operator assembly + a few GMRES iterations (benchmarks/stokes.py)
+        membrane_ms = 0.05 * n / 162.0
+        if self.volume_correction:
+            lines.append("volume correction: on (spurious normal flux removed from the node velocity)")
+        evals = 2 if scheme == "rk2" else 1
+        if measured_s is None:
+            lines.append(f"time stepping: {scheme}, {evals} velocity evaluation(s) per step; expected "
+                         f"~{evals * (stokes_ms + membrane_ms) + 0.1:.2g} ms per step "
+                         "(Stokes + membrane + bookkeeping, estimate)")
+        else:
+            lines.append(f"time stepping: {scheme}, {evals} velocity evaluation(s) per step; expected "
+                         f"~{evals * 1e3 * measured_s + 0.15:.2g} ms per step (measured "
+                         f"{1e3 * measured_s:.2g} ms per evaluation + ~0.15 ms guards and bookkeeping)")
+        return "\n".join(lines)
+
+
+def build_model(scene) -> Model:
+    """Build the :class:`Model` of a validated scene."""
+    from capsule_fem.membrane.membrane import Membrane
+    from capsule_fem.stokes.solver import StokesSolver
+
+    from .markers import marker_nodes
+
+    ref = reference_mesh(scene.capsule)
+    m = scene.membrane
+    drop = m.law == "tension"
+    membrane = Membrane(ref, _law(m), bending_modulus=m.bending_modulus,
+                        spontaneous_curvature=m.spontaneous_curvature, bending_force=m.bending_force)
+    solver = StokesSolver(ref, viscosity_ratio=scene.flow.viscosity_ratio, flow=_flow(scene.flow))
+    # markers on the rest shape's symmetry axis (p) and equator; for a sphere the
+    # axis is the vorticity axis z, so the equator markers show tank-treading.
+    if scene.capsule.shape == "sphere" or (scene.capsule.shape in ("prolate", "oblate")
+                                           and scene.capsule.aspect_ratio == 1.0):
+        axis = None
+    else:
+        axis = rotation_to_axis(*scene.capsule.orientation_deg)[:, 2]
+        if scene.capsule.shape not in ("prolate", "oblate"):
+            axis = None  # a mesh file: let marker_nodes find its axes
+    markers = marker_nodes(ref.points, axis=axis)
+    return Model(reference=ref, membrane=membrane, solver=solver,
+                 capillary_number=scene.flow.capillary_number,
+                 viscosity_ratio=scene.flow.viscosity_ratio,
+                 bending_modulus=m.bending_modulus, is_drop=drop, marker_nodes=markers,
+                 regularization=scene.capsule.mesh_regularization if drop else 0.0,
+                 volume_correction=scene.time.volume_correction,
+                 law_name=m.law, flow_name=scene.flow.kind)

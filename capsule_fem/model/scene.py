@@ -1,0 +1,533 @@
+"""Scene files: a TOML description of one simulation, validated into typed objects.
+
+A scene has five sections; every key has a default, so an empty file is a valid
+scene (the paper's AR = 2 prolate capsule, kB = 0.02, lambda = 1, Ca = 0.2).
+Unknown keys, wrong types and out-of-range values raise :class:`SceneError`,
+whose message names the key (``section.key``) and what is allowed.  Nothing is
+written to disk while loading, so bad input stops a run before any output.
+
+The documented contract (issue 4) and the extras (marked +)::
+
+    [capsule]
+    shape = "prolate"            # "sphere" | "prolate" | "oblate" | path to a mesh file
+    aspect_ratio = 2.0           # major / minor semi-axis, >= 1 (ignored for "sphere" and mesh files)
+    mesh_level = 2               # icosahedral level 0..5: 2 -> 162 nodes, 3 -> 642, 4 -> 2562
+    orientation_deg = [90.0, 5.0]  # [phi0, theta0] of the symmetry axis (Jeffery angles)
+    mesh_regularization = 1.0    # + drop only: rate (units of gammadot) of the tangential
+                                 #   mesh-smoothing velocity; 0 moves nodes with u.n only
+    [membrane]
+    law = "skalak"               # "skalak" | "neo-hookean" | "tension"
+    skalak_C = 10.0              # > 0
+    bending_modulus = 0.02       # kB = K_B / (a^2 G) >= 0; 0 switches bending off
+    spontaneous_curvature = "rest"  # "rest" or a number (c0 a)
+    bending_force = "balanced"   # + "balanced" | "pointwise" | "variational" (see bending.py)
+    [flow]
+    kind = "simple-shear"        # "simple-shear" | "planar-extension"
+    capillary_number = 0.2       # Ca = mu gammadot a / G (sigma for a drop), > 0
+    viscosity_ratio = 1.0        # lambda > 0
+    [time]
+    t_end = 200.0                # > 0, in units of 1/gammadot
+    dt_factor = 0.02             # dt = dt_factor Ca l_min, > 0
+    scheme = "ab2"               # "ab2" | "rk2"
+    bending_dt_factor = 0.2      # + dt <= bending_dt_factor Ca l_min^3 / kB (see dynamics.py)
+    max_dt = 0.0                 # + upper bound on dt; 0 = none
+    volume_correction = false    # + remove the spurious volume flux from the node velocity
+                                 #   (kinematics.remove_volume_flux); the drift is always reported
+    max_volume_change = 0.1      # + stop when |V/V0 - 1| exceeds this
+    max_area_change = 2.0        # + stop when |A/A0 - 1| exceeds this
+    max_energy = 100.0           # + stop when membrane energy / A0 exceeds this (G units)
+    [output]
+    dir = "runs/example"         # relative paths are taken from the current directory
+    diagnostics_every = 0.05     # > 0
+    vtk_every = 1.0              # >= 0; 0 writes no VTK series
+    checkpoint_every = 10.0      # >= 0; 0 writes a checkpoint only at the end
+    average_window = 50.0        # + time window (last T units) of the summary averages
+    log_every_s = 30.0           # + wall seconds between log lines when stdout is not a TTY
+
+Accuracy presets (issue 8, item 3; optional top-level key, before the first section)::
+
+    accuracy = "paper"           # "draft" | "paper" | "converged"; absent = the defaults above
+
+A preset only changes the defaults of the keys it names (ACCURACY_PRESETS); a key
+given explicitly in the file (or by ``--set``) wins over the preset.  The resolved
+scene written by :func:`scene_to_toml` keeps the preset's name and the resolved
+values, so a resumed run reproduces it.  The values come from the speed-accuracy map
+of docs/performance.md, section 5 (benchmarks/accuracy.py):
+
+    draft      mesh_level 2, dt_factor 0.05  (a factor 2.3 below the level-2 stability
+                                              limit 0.113-0.135 of docs/stability.md; its time
+                                              error is < 1 % of the level-2 spatial error)
+    paper      mesh_level 2, dt_factor 0.02  (the paper's resolution: today's defaults)
+    converged  mesh_level 3, dt_factor 0.02
+
+A mesh file named in ``capsule.shape`` is resolved relative to the scene file's
+directory and checked with :func:`capsule_fem.mesh.files.load_mesh` during
+validation; the resolved scene stores its absolute path.
+
+Upper bounds (issue 9, bad input): values far outside anything the model can run
+are refused rather than left to fail hours later -- aspect_ratio <= 20,
+capillary_number <= 1e3, viscosity_ratio <= 1e4, skalak_C <= 1e4,
+bending_modulus <= 1e3, |spontaneous_curvature| <= 1e3, mesh_regularization <= 1e3,
+t_end <= 1e6, dt_factor and bending_dt_factor <= 1e3, and at most 1e7 diagnostics
+records, 1e5 VTK frames and 1e6 checkpoints per run (t_end / *_every).  Angles are
+in degrees and must lie in [-360, 360]: radians cannot be told from small angles in
+degrees, so they are not guessed at; a key ``*_rad`` is refused with a pointer to
+its ``*_deg`` spelling.  Every message is one line.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+from typing import Any, Literal, Union
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+)
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = ["SceneError", "Scene", "CapsuleSection", "MembraneSection", "FlowSection",
+           "TimeSection", "OutputSection", "load_scene", "parse_scene", "scene_to_toml",
+           "scene_to_dict", "scene_from_toml", "apply_overrides", "SHAPES", "LAWS", "FLOWS", "SCHEMES",
+           "ACCURACY_PRESETS"]
+
+SHAPES = ("sphere", "prolate", "oblate")
+LAWS = ("skalak", "neo-hookean", "tension")
+FLOWS = ("simple-shear", "planar-extension")
+SCHEMES = ("ab2", "rk2")
+
+# accuracy = "..." (top-level key): the defaults each preset sets, {section: {key: value}};
+# chosen from the measured speed-accuracy map (docs/performance.md, section 5)
+ACCURACY_PRESETS = {
+    "draft": {"capsule": {"mesh_level": 2}, "time": {"dt_factor": 0.05}},
+    "paper": {"capsule": {"mesh_level": 2}, "time": {"dt_factor": 0.02}},
+    "converged": {"capsule": {"mesh_level": 3}, "time": {"dt_factor": 0.02}},
+}
+ACCURACY_KEY = "accuracy"
+
+
+class SceneError(ValueError):
+    """A scene file or override is invalid; the message names the key and what is allowed."""
+
+
+class _Section(BaseModel):
+    # strict: TOML already carries types, so "0.2" (a string) or 1 (for a bool) is an
+    # error rather than silently coerced; integers are still accepted for floats.
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, strict=True)
+
+
+def _finite(v: float, what: str) -> float:
+    if not math.isfinite(v):
+        raise ValueError(f"must be a finite number ({what})")
+    return v
+
+
+def _e(x: float) -> str:
+    """1000.0 -> "1e3" (the spelling of the bounds in the docs and messages)."""
+    m, e = f"{x:.0e}".split("e")
+    return f"{m}e{int(e)}"
+
+
+def _at_most(v: float, hi: float, what: str) -> float:
+    if v > hi:
+        raise ValueError(f"must be {what}, got {v:g} (larger than {_e(hi)})")
+    return v
+
+
+def _positive(v: float, hi: float | None = None, note: str = "") -> float:
+    """A finite number > 0 (and <= hi when given), or ValueError saying which rule failed."""
+    _finite(v, "> 0")
+    if v <= 0:
+        raise ValueError(f"must be > 0{note}, got {v}")
+    return v if hi is None else _at_most(v, hi, f"in (0, {_e(hi)}]")
+
+
+def _non_negative(v: float, hi: float | None = None, note: str = "") -> float:
+    """A finite number >= 0 (and <= hi when given), or ValueError saying which rule failed."""
+    _finite(v, ">= 0")
+    if v < 0:
+        raise ValueError(f"must be >= 0{note}, got {v}")
+    return v if hi is None else _at_most(v, hi, f"in [0, {_e(hi)}]")
+
+
+# records per run above which a scene is refused (output intervals far too small)
+MAX_RECORDS = {"diagnostics_every": 1e7, "vtk_every": 1e5, "checkpoint_every": 1e6}
+
+
+class CapsuleSection(_Section):
+    shape: str = Field("prolate", description='"sphere" | "prolate" | "oblate" | path to a mesh file')
+    aspect_ratio: float = Field(2.0, description="a finite number in [1, 20]")
+    mesh_level: int = Field(2, description="an integer 0..5")
+    orientation_deg: list[float] = Field([90.0, 5.0],
+                                         description="[phi0, theta0] in degrees, each in [-360, 360]")
+    mesh_regularization: float = Field(1.0, description="a finite number in [0, 1e3]")
+
+    @field_validator("shape")
+    @classmethod
+    def _shape(cls, v: str, info: ValidationInfo) -> str:
+        if v in SHAPES:
+            return v
+        from capsule_fem.mesh.files import load_mesh
+        from capsule_fem.mesh.validation import MeshError
+        base = Path((info.context or {}).get("base_dir", "."))
+        p = Path(v).expanduser()
+        if not p.is_absolute():
+            p = base / p
+        if not p.is_file():
+            raise ValueError(f'must be "sphere", "prolate", "oblate" or the path of a mesh file; '
+                             f'{v!r} is none of these (no file {p})')
+        try:
+            load_mesh(p)
+        except MeshError as exc:
+            raise ValueError(f"mesh file fails validation: {exc}") from None
+        return str(p.resolve())
+
+    @field_validator("aspect_ratio")
+    @classmethod
+    def _ar(cls, v: float) -> float:
+        _finite(v, "aspect ratio >= 1")
+        if v < 1.0:
+            raise ValueError(f"must be >= 1 (major / minor semi-axis), got {v}")
+        return _at_most(v, 20.0, "<= 20 (the mapped icosphere mesh degenerates beyond)")
+
+    @field_validator("mesh_level")
+    @classmethod
+    def _level(cls, v: int) -> int:
+        if not 0 <= v <= 5:
+            raise ValueError(f"must be an integer in 0..5 (2 -> 162 nodes, 3 -> 642, 4 -> 2562), got {v}")
+        return v
+
+    @field_validator("orientation_deg")
+    @classmethod
+    def _orient(cls, v):
+        if len(v) != 2:
+            raise ValueError(f"must be two angles [phi0, theta0] in degrees, got {len(v)} values")
+        for a in v:
+            _finite(a, "[phi0, theta0] in degrees")
+            if abs(a) > 360.0:
+                raise ValueError(f"angles are in degrees and must lie in [-360, 360], got {a:g}")
+        return v
+
+    @field_validator("mesh_regularization")
+    @classmethod
+    def _reg(cls, v: float) -> float:
+        return _non_negative(v, 1e3)
+
+
+class MembraneSection(_Section):
+    law: Literal["skalak", "neo-hookean", "tension"] = "skalak"
+    skalak_C: float = Field(10.0, description="a finite number in (0, 1e4]")
+    bending_modulus: float = Field(0.02, description="a finite number in [0, 1e3]")
+    spontaneous_curvature: Union[Literal["rest"], float] = Field(
+        "rest", description='"rest" or a number in [-1e3, 1e3]')
+    # + the discrete bending load (capsule_fem.membrane.bending.Helfrich): "balanced" = the paper's
+    # pointwise load minus its spurious net force and torque (default), "pointwise" = raw,
+    # "variational" = exact gradient of the discrete energy (docs/reproduction.md)
+    bending_force: Literal["balanced", "pointwise", "variational"] = "balanced"
+
+    @field_validator("skalak_C")
+    @classmethod
+    def _c(cls, v: float) -> float:
+        return _positive(v, 1e4)
+
+    @field_validator("bending_modulus")
+    @classmethod
+    def _kb(cls, v: float) -> float:
+        return _non_negative(v, 1e3, " (0 switches bending off)")
+
+    @field_validator("spontaneous_curvature")
+    @classmethod
+    def _c0(cls, v):
+        if isinstance(v, float):
+            _finite(v, '"rest" or a number')
+            if abs(v) > 1e3:
+                raise ValueError(f'must be "rest" or a number in [-1e3, 1e3], got {v:g}')
+        return v
+
+
+class FlowSection(_Section):
+    kind: Literal["simple-shear", "planar-extension"] = "simple-shear"
+    capillary_number: float = Field(0.2, description="a finite number in (0, 1e3]")
+    viscosity_ratio: float = Field(1.0, description="a finite number in (0, 1e4]")
+
+    @field_validator("capillary_number", "viscosity_ratio")
+    @classmethod
+    def _pos(cls, v: float, info: ValidationInfo) -> float:
+        return _positive(v, 1e3 if info.field_name == "capillary_number" else 1e4)
+
+
+class TimeSection(_Section):
+    t_end: float = Field(200.0, description="a finite number in (0, 1e6]")
+    dt_factor: float = Field(0.02, description="a finite number in (0, 1e3]")
+    scheme: Literal["ab2", "rk2"] = "ab2"
+    bending_dt_factor: float = Field(0.2, description="a finite number in (0, 1e3]")
+    max_dt: float = Field(0.0, description="a finite number >= 0 (0 = no cap)")
+    volume_correction: bool = False
+    max_volume_change: float = Field(0.1, description="a finite number > 0")
+    max_area_change: float = Field(2.0, description="a finite number > 0")
+    max_energy: float = Field(100.0, description="a finite number > 0")
+
+    @field_validator("t_end", "dt_factor", "bending_dt_factor", "max_volume_change",
+                     "max_area_change", "max_energy")
+    @classmethod
+    def _pos(cls, v: float, info: ValidationInfo) -> float:
+        return _positive(v, {"t_end": 1e6, "dt_factor": 1e3, "bending_dt_factor": 1e3}.get(info.field_name))
+
+    @field_validator("max_dt")
+    @classmethod
+    def _nonneg(cls, v: float) -> float:
+        return _non_negative(v, note=" (0 = no cap)")
+
+
+class OutputSection(_Section):
+    dir: str = Field("runs/example", description="a non-empty directory path (string)")
+    diagnostics_every: float = Field(0.05, description="a finite number > 0")
+    vtk_every: float = Field(1.0, description="a finite number >= 0 (0 = no VTK)")
+    checkpoint_every: float = Field(10.0, description="a finite number >= 0 (0 = only at the end)")
+    average_window: float = Field(50.0, description="a finite number > 0")
+    log_every_s: float = Field(30.0, description="a finite number > 0")
+
+    @field_validator("diagnostics_every", "average_window", "log_every_s")
+    @classmethod
+    def _pos(cls, v: float) -> float:
+        return _positive(v)
+
+    @field_validator("vtk_every", "checkpoint_every")
+    @classmethod
+    def _nonneg(cls, v: float) -> float:
+        return _non_negative(v, note=" (0 = off)")
+
+    @field_validator("dir")
+    @classmethod
+    def _dir(cls, v: str) -> str:
+        if not v.strip():
+            raise ValueError("must be a non-empty directory path")
+        return v
+
+
+class Scene(BaseModel):
+    """A validated scene; see the module docstring for the keys."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, strict=True)
+    capsule: CapsuleSection = Field(default_factory=CapsuleSection)
+    membrane: MembraneSection = Field(default_factory=MembraneSection)
+    flow: FlowSection = Field(default_factory=FlowSection)
+    time: TimeSection = Field(default_factory=TimeSection)
+    output: OutputSection = Field(default_factory=OutputSection)
+    # the accuracy preset the scene was resolved with (None: none); private, so the
+    # sections, scene_to_dict and everything that walks them are as without presets
+    _accuracy: str | None = PrivateAttr(default=None)
+
+    @property
+    def accuracy(self) -> str | None:
+        """Name of the accuracy preset (``ACCURACY_PRESETS``) or None."""
+        return self._accuracy
+
+    @property
+    def is_drop(self) -> bool:
+        """A constant-tension interface: no shear resistance, nodes not material."""
+        return self.membrane.law == "tension"
+
+
+_SECTIONS = {name: f.annotation for name, f in Scene.model_fields.items()}
+
+
+def _allowed(section: str, key: str) -> str:
+    """Human description of the allowed values of section.key."""
+    cls = _SECTIONS.get(section)
+    if cls is None or key not in cls.model_fields:
+        return ""
+    f = cls.model_fields[key]
+    if f.description:
+        return f.description
+    ann = f.annotation
+    args = getattr(ann, "__args__", None)
+    if args and all(isinstance(a, str) for a in args):
+        return " | ".join(f'"{a}"' for a in args)
+    if ann is bool:
+        return "true | false"
+    return getattr(ann, "__name__", str(ann))
+
+
+def _short(v, n: int = 60) -> str:
+    """repr of an offending value, cut to ``n`` characters (a 400-digit integer...)."""
+    r = repr(v).replace("\n", " ")
+    return r if len(r) <= n else r[: n - 3] + "..."
+
+
+def _check_record_counts(scene: "Scene", source: str) -> None:
+    t_end = scene.time.t_end
+    for key, most in MAX_RECORDS.items():
+        every = getattr(scene.output, key)
+        if every > 0 and t_end / every > most:
+            raise SceneError(f"{source}: output.{key}: {every:g} gives {t_end / every:.3g} outputs over "
+                             f"time.t_end = {t_end:g}; allowed: at most {_e(most)} per run, i.e. "
+                             f"output.{key} >= {t_end / most:.3g}")
+
+
+def _format_errors(exc: ValidationError, source: str) -> str:
+    lines = []
+    for err in exc.errors():
+        loc = [str(x) for x in err["loc"]]
+        # drop pydantic's union-branch labels, e.g. ('membrane', 'spontaneous_curvature', 'float')
+        if len(loc) > 2:
+            loc = loc[:2]
+        key = ".".join(loc)
+        if err["type"] == "extra_forbidden":
+            if len(loc) == 1:
+                allowed = ", ".join(f"[{s}]" for s in _SECTIONS)
+                lines.append(f"{source}: unknown section [{key}]; allowed sections: {allowed}")
+            else:
+                sec = loc[0]
+                fields = _SECTIONS[sec].model_fields if sec in _SECTIONS else {}
+                allowed = ", ".join(fields)
+                hint = ""
+                if loc[1].endswith("_rad") and loc[1][:-4] + "_deg" in fields:
+                    hint = f" (angles are in degrees: use {sec}.{loc[1][:-4]}_deg)"
+                lines.append(f"{source}: unknown key {key}{hint}; allowed keys in [{sec}]: {allowed}")
+            continue
+        if len(loc) == 1 and loc[0] in _SECTIONS:
+            lines.append(f"{source}: [{key}] must be a table of keys, got {err.get('input')!r}")
+            continue
+        allowed = _allowed(*loc) if len(loc) == 2 else ""
+        msg = err["msg"]
+        if msg.startswith("Value error, "):
+            msg = msg[len("Value error, "):]
+        got = err.get("input")
+        text = f"{source}: {key}: {msg}"
+        if ("got" not in msg and got is not None and not isinstance(got, dict)
+                and repr(got) not in msg):
+            text += f" (got {_short(got)})"
+        if allowed and allowed not in text:
+            text += f"; allowed: {allowed}"
+        lines.append(text)
+    # several errors per key come from union branches; keep the first per key
+    seen, out = set(), []
+    for ln in lines:
+        k = ln.split(": ")[1] if ": " in ln else ln
+        if k not in seen:
+            seen.add(k)
+            out.append(ln)
+    # one line even when a key or value holds a line break (keys are free text in TOML)
+    return "; ".join(out).replace("\r", "\\r").replace("\n", "\\n")
+
+
+def _parse_value(text: str) -> Any:
+    """An override value: any TOML value (number, bool, array, quoted string) or a bare string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(data: dict, overrides) -> dict:
+    """Apply ``["section.key=value", ...]`` to a raw scene dict (a copy is returned)."""
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
+    for item in overrides or ():
+        if "=" not in item:
+            raise SceneError(f"--set {item!r}: expected section.key=value")
+        path, value = item.split("=", 1)
+        parts = path.strip().split(".")
+        if (len(parts) != 2 or not all(parts)) and parts != [ACCURACY_KEY]:
+            raise SceneError(f"--set {item!r}: expected section.key=value with exactly one dot, "
+                             f"e.g. flow.capillary_number=0.1")
+        if len(parts) == 1 and parts[0] == ACCURACY_KEY:  # the one top-level key
+            out[ACCURACY_KEY] = _parse_value(value.strip())
+            continue
+        sec, key = parts
+        if sec not in _SECTIONS:
+            allowed = ", ".join(_SECTIONS)
+            raise SceneError(f"--set {item!r}: unknown section {sec!r}; allowed sections: {allowed}")
+        table = out.setdefault(sec, {})
+        if not isinstance(table, dict):
+            raise SceneError(f"--set {item!r}: [{sec}] is not a table in the scene file")
+        table[key] = _parse_value(value.strip())
+    return out
+
+
+def _apply_preset(data: dict, source: str) -> tuple[dict, str | None]:
+    """Remove the top-level ``accuracy`` key and fill in the defaults of its preset
+    (keys present in the data win).  Returns (data, preset name or None)."""
+    if ACCURACY_KEY not in data:
+        return data, None
+    name = data[ACCURACY_KEY]
+    if not isinstance(name, str) or name not in ACCURACY_PRESETS:
+        allowed = " | ".join(f'"{k}"' for k in ACCURACY_PRESETS)
+        raise SceneError(f"{source}: {ACCURACY_KEY}: unknown accuracy preset (got {_short(name)}); "
+                         f"allowed: {allowed} (or no {ACCURACY_KEY} key)")
+    out = {k: v for k, v in data.items() if k != ACCURACY_KEY}
+    for sec, keys in ACCURACY_PRESETS[name].items():
+        table = out.get(sec, {})
+        if isinstance(table, dict):  # a non-table is reported by the validation below
+            out[sec] = {**keys, **table}
+    return out, name
+
+
+def parse_scene(data: dict, source: str = "scene", base_dir: str | Path = ".") -> Scene:
+    """Validate a raw dict (as read from TOML) into a :class:`Scene`.
+
+    A top-level ``accuracy`` key selects a preset of defaults (``ACCURACY_PRESETS``);
+    keys given in ``data`` override it."""
+    if not isinstance(data, dict):
+        raise SceneError(f"{source}: a scene must be a table of sections")
+    data, preset = _apply_preset(data, source)
+    try:
+        scene = Scene.model_validate(data, context={"base_dir": str(base_dir)})
+    except ValidationError as exc:
+        raise SceneError(_format_errors(exc, source)) from None
+    _check_record_counts(scene, source)
+    scene._accuracy = preset
+    return scene
+
+
+def load_scene(path, overrides=None) -> Scene:
+    """Read, override and validate a scene file; raises :class:`SceneError`.
+
+    ``overrides`` are strings ``"section.key=value"`` whose value is parsed as a
+    TOML value (so ``3``, ``0.1``, ``true``, ``[90, 5]`` and ``"text"`` work) or,
+    if that fails, taken as a bare string (``capsule.shape=sphere``).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise SceneError(f"{path}: scene file not found")
+    try:
+        data = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise SceneError(f"{path}: not valid TOML ({exc})") from None
+    data = apply_overrides(data, overrides)
+    return parse_scene(data, source=str(path), base_dir=path.resolve().parent)
+
+
+def scene_to_dict(scene: Scene) -> dict:
+    """Plain dict of the resolved scene's sections (JSON/TOML-ready).  The accuracy
+    preset's name is not in it (its values are): see :func:`scene_to_toml`."""
+    return scene.model_dump(mode="json")
+
+
+def scene_to_toml(scene: Scene) -> str:
+    """The resolved scene as TOML; ``parse_scene(tomllib.loads(text))`` gives it back.
+    A scene resolved with an accuracy preset starts with ``accuracy = "<name>"``; every
+    resolved value follows explicitly, so the text gives the same scene."""
+    import tomli_w
+    d = scene_to_dict(scene)
+    if scene.accuracy is not None:
+        d = {ACCURACY_KEY: scene.accuracy, **d}
+    return tomli_w.dumps(d)
+
+
+def scene_from_toml(text: str, source: str = "scene") -> Scene:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{source}: not valid TOML ({exc})") from None
+    return parse_scene(data, source=source)

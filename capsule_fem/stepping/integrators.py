@@ -1,0 +1,174 @@
+"""Time integration of node positions: integrators.
+
+This layer sees only a velocity function ``f(x, t) -> dx/dt`` on an (n, 3) state
+array; it knows nothing of membranes, solvers, scenes or files.
+
+Integrators (one small interface, :class:`Integrator`)
+-----------------------------------------------------
+* :class:`AB2` -- second-order Adams-Bashforth with variable step.  With
+  ``r = dt_n / dt_{n-1}``::
+
+      x_{n+1} = x_n + dt_n [ (1 + r/2) v_n - (r/2) v_{n-1} ]
+
+  (the integral over [t_n, t_n + dt_n] of the line through (t_{n-1}, v_{n-1}) and
+  (t_n, v_n)).  The constant-step coefficients (3/2, -1/2) would drop to first
+  order whenever dt changes.  The first step (no history) is a Heun (RK2) step, so
+  it keeps second order.  One velocity evaluation per step afterwards.
+* :class:`RK2` -- Heun's method, two evaluations per step; a second scheme for
+  comparison.
+
+Both keep their history in plain arrays returned by ``history()`` and restored by
+``restore()``, so a checkpoint can hold it and a resumed run continues bit-identically.
+
+The oscillation guard of :class:`AB2` is described in :mod:`capsule_fem.stepping.guards`.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import _kernels as _sk
+from .guards import OSCILLATION_RATIO, OSCILLATION_STEPS, InstabilityError
+
+__all__ = [ "Integrator", "AB2", "RK2", "make_integrator", "ab2_coefficients",]
+
+
+def ab2_coefficients(dt: float, dt_prev: float) -> tuple[float, float]:
+    """Weights (b0, b1) of v_n and v_{n-1} in x_{n+1} = x_n + dt (b0 v_n + b1 v_{n-1})."""
+    r = dt / dt_prev
+    return 1.0 + 0.5 * r, -0.5 * r
+
+
+class Integrator:
+    """Interface: ``step(f, x, t, dt) -> x_new``; ``history()`` / ``restore(h)``.
+
+    ``f(x, t)`` returns dx/dt with the shape of ``x``.  ``evaluations`` counts calls of f.
+    """
+
+    name = "base"
+    order = 0
+    evaluations_per_step = 1
+
+    def __init__(self):
+        self.evaluations = 0
+
+    def step(self, f, x, t, dt):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def history(self) -> dict:
+        return {}
+
+    def restore(self, history: dict) -> None:
+        pass
+
+    def reset(self) -> None:
+        """Forget the history (the next AB2 step starts like the first)."""
+
+
+class RK2(Integrator):
+    """Heun's method (explicit trapezoidal rule), second order, two evaluations."""
+
+    name = "rk2"
+    order = 2
+    evaluations_per_step = 2
+
+    def step(self, f, x, t, dt):
+        k1 = f(x, t)
+        k2 = f(x + dt * k1, t + dt)
+        self.evaluations += 2
+        return x + (0.5 * dt) * (k1 + k2)
+
+
+class AB2(Integrator):
+    """Variable-step second-order Adams-Bashforth; the first step is Heun's."""
+
+    name = "ab2"
+    order = 2
+    evaluations_per_step = 1
+
+    def __init__(self):
+        super().__init__()
+        self.v_prev = None
+        self.dt_prev = None
+        self._dv_prev = None   # v_{n-1} - v_{n-2}, for the oscillation guard
+        self._streak = 0       # consecutive steps that looked like a step-scale oscillation
+
+    def step(self, f, x, t, dt):
+        v = f(x, t)
+        self.evaluations += 1
+        if self.v_prev is None:
+            k2 = f(x + dt * v, t + dt)
+            self.evaluations += 1
+            x_new = x + (0.5 * dt) * (v + k2)
+        else:
+            b0, b1 = ab2_coefficients(dt, self.dt_prev)
+            x_new, dv, dmax, vmax = self._advance(x, v, dt, b0, b1)
+            self._watch_oscillation(v, t, dv, dmax, vmax)
+        self.v_prev = v
+        self.dt_prev = float(dt)
+        return x_new
+
+    def _advance(self, x, v, dt, b0, b1):
+        """(x + dt (b0 v + b1 v_prev), v - v_prev, max |v - v_prev|, max |v|) in one compiled
+        pass (bitwise the numpy expressions); numpy for arrays it cannot take flat."""
+        vp = self.v_prev
+        if (x.dtype == v.dtype == vp.dtype == np.float64 and x.shape == v.shape == vp.shape
+                and x.flags.c_contiguous and v.flags.c_contiguous and vp.flags.c_contiguous):
+            x_new = np.empty_like(x)
+            dv = np.empty_like(v)
+            dmax, vmax = _sk.ab2_advance(x.reshape(-1), v.reshape(-1), vp.reshape(-1), float(dt),
+                                         float(b0), float(b1), x_new.reshape(-1), dv.reshape(-1))
+            return x_new, dv, dmax, vmax
+        dv = v - vp
+        return x + dt * (b0 * v + b1 * vp), dv, np.abs(dv).max(), np.abs(v).max()
+
+    def _watch_oscillation(self, v, t, dv, dmax, vmax):
+        """The oscillation guard of the module docstring (call before v_prev moves on);
+        dv = v - v_prev, dmax = max |dv|, vmax = max |v| (from :meth:`_advance`)."""
+        dv_prev, self._dv_prev = self._dv_prev, dv
+        if dv_prev is None:
+            return
+        big = dmax > OSCILLATION_RATIO * vmax
+        reversing = False
+        if big:
+            dot = float(np.vdot(dv, dv_prev))
+            norms = math.sqrt(float(np.vdot(dv, dv)) * float(np.vdot(dv_prev, dv_prev)))
+            reversing = norms > 0.0 and dot < -0.5 * norms
+        self._streak = self._streak + 1 if (big and reversing) else 0
+        if self._streak >= OSCILLATION_STEPS:
+            ratio = np.abs(dv).max() / max(np.abs(v).max(), 1e-300)
+            self._streak = 0
+            raise InstabilityError(
+                f"step-scale oscillation (node velocities reversed every step for {OSCILLATION_STEPS} "
+                f"steps, max|v_n - v_(n-1)| = {ratio:.3g} max|v_n|): the explicit step is past its "
+                "stability limit", t, None,
+                "(reduce time.dt_factor, or time.bending_dt_factor where the bending cap sets dt)")
+
+    def history(self) -> dict:
+        if self.v_prev is None:
+            return {}
+        return {"v_prev": self.v_prev.copy(), "dt_prev": self.dt_prev}
+
+    def restore(self, history: dict) -> None:
+        if history and history.get("v_prev") is not None:
+            self.v_prev = np.array(history["v_prev"], dtype=np.float64)
+            self.dt_prev = float(history["dt_prev"])
+            self._dv_prev, self._streak = None, 0
+        else:
+            self.reset()
+
+    def reset(self) -> None:
+        self.v_prev = None
+        self.dt_prev = None
+        self._dv_prev = None
+        self._streak = 0
+
+
+def make_integrator(scheme: str) -> Integrator:
+    """``"ab2"`` or ``"rk2"``."""
+    if scheme == "ab2":
+        return AB2()
+    if scheme == "rk2":
+        return RK2()
+    raise ValueError(f'time.scheme must be "ab2" or "rk2", got {scheme!r}')

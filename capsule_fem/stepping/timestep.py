@@ -1,0 +1,55 @@
+"""The time-step rule: the explicit stability limits of the membrane, and landing on events.
+
+Time step (:func:`adaptive_dt`)
+------------------------------
+``dt = dt_factor Ca l_min`` (the paper's rule: the fastest in-plane elastic mode on
+a mesh of spacing l relaxes at a rate ~ K / (mu l) with K ~ G (1 + 2C), so the
+explicit limit scales like Ca l; measured for a Skalak C = 10 sphere at Ca = 0.02,
+level 2: stable at dt_factor 0.1, unstable at 0.2, so the paper's 0.02 keeps a
+factor of 5).  Bending is stiffer: a normal mode of wavenumber
+k relaxes at ``omega = (kB / Ca) k^4 * 1 / (4 k)`` (bending force kB k^4 per unit
+amplitude; Stokes single-layer mobility 1 / (4 mu k) of a surface mode).  On a
+regular triangular mesh the largest discrete Laplacian eigenvalue is 6 / l^2, so
+k_max^2 = 6 / l^2 and omega_max = (6^(3/2) / 4) kB / (Ca l^3) ~ 3.7 kB / (Ca l^3).
+AB2 is stable for dt omega <= 1 on the negative real axis, which gives the
+estimate dt <= 0.27 Ca l^3 / kB.  Measured (prolate AR 2, Ca 0.2, dt set by the
+bending cap alone): stable at bending_dt_factor 0.8, unstable at 1.6, at both
+level 2 (kB = 1) and level 3 (kB = 0.2); D after 0.3 strain units agrees to 1e-7
+between 0.1, 0.2 and 0.4 and is off by 1% at 0.8 (ringing near the limit).  The
+default ``bending_dt_factor = 0.2`` keeps a factor of 4 to the measured limit:
+
+    dt = min(dt_factor Ca l_min, bending_dt_factor Ca l_min^3 / kB, max_dt).
+"""
+from __future__ import annotations
+
+__all__ = ['BENDING_DT_FACTOR', 'adaptive_dt', 'land_on_event']
+
+BENDING_DT_FACTOR = 0.2
+
+
+def adaptive_dt(l_min: float, capillary_number: float, dt_factor: float,
+                bending_modulus: float = 0.0, bending_dt_factor: float = BENDING_DT_FACTOR,
+                max_dt: float = 0.0) -> float:
+    """dt = min(dt_factor Ca l_min, bending_dt_factor Ca l_min^3 / kB [kB > 0], max_dt [> 0])."""
+    dt = dt_factor * capillary_number * l_min
+    if bending_modulus > 0.0:
+        dt = min(dt, bending_dt_factor * capillary_number * l_min ** 3 / bending_modulus)
+    if max_dt > 0.0:
+        dt = min(dt, max_dt)
+    return dt
+
+
+def land_on_event(t: float, dt: float, t_event: float) -> tuple[float, bool]:
+    """Step size that reaches ``t_event`` without a tiny last step.
+
+    Returns ``(dt_used, lands)``.  When the event is within one step, the step is
+    shortened to hit it; when it is within two steps, the remaining interval is
+    split in two equal steps.  Consecutive step ratios thus stay in [1/2, 2] (up to
+    the slow change of the adaptive dt), which keeps the AB2 weights bounded.
+    """
+    remaining = t_event - t
+    if remaining <= dt * (1.0 + 1e-12):
+        return remaining, True
+    if remaining < 2.0 * dt:
+        return 0.5 * remaining, False
+    return dt, False

@@ -1,0 +1,632 @@
+"""Numba quadrature of the Stokes single and double layers at the nodes of a flat-triangle
+P1 surface (no knowledge of scenes, flows or solvers).
+
+Notation: nodes x_j (N, 3), triangles (M, 3) outward CCW, P1 densities at the nodes.
+Unnormalised layers (the solver applies 1/(8 pi) and 1/(4 pi)):
+
+    S[f](x_i) = Int G(x - x_i) . f(x) dS(x)
+    K[q](x_i) = PV Int (q(x) - q(x_i)) . T(x - x_i) . n(x) dS(x)       (singularity subtracted)
+
+so that the double layer of the design notes is D[q] = K[q] / (4 pi) - q(x_i)
+(PV Int T . n dS = -4 pi I on a closed surface).
+
+Quadrature (the "point sum + local correction" split):
+
+* Far triangles: the 3-point vertex rule Int_t g dS ~ (A_t / 3) sum_a g(x_a).  Summed over
+  triangles this is a point sum over nodes with weights w_j = lumped area (single layer) or
+  area vectors a_j = sum_t A_t n_t / 3 (double layer): one O(N^2) loop, the same as the bare
+  point-Stokeslet floor.
+* Triangles containing the target (single layer): the Duffy map from the target vertex,
+  x = x_i + u (x_1 - x_i) + u v (x_2 - x_1), cancels the 1/r singularity; the u-integral of
+  the P1 density is done exactly, leaving a smooth 1-D Gauss-Legendre integral in v.  The
+  point sum's vertex-rule value for those triangles is subtracted.
+* Triangles containing the target (double layer): exactly zero (the flat triangle contains
+  x_i, so r . n_t = 0); the vertex rule also gives zero, so no correction is needed.
+* Normal-load subtraction (single layer): each target i integrates its own density
+  f - c_i nu (nu a nodal normal field, c_i nu_i the normal part of f_i), legitimate because
+  Int G . n dS = 0 at surface points; the pair loop pays 3 extra FMAs for it.
+* Near triangles of the single layer (listed per target by the caller, with the vertex
+  nearest the target first): a conical-product Gauss rule on the Duffy map from that vertex,
+  minus the vertex-rule value.  The double layer gets no near correction: its subtracted
+  integrand is bounded and the vertex rule is already O(h^2) there (a 1-ring correction
+  changed its error by 2 %, measured at levels 2 and 3).
+* In the fused kernel the point sum skips the target's 1-ring neighbours: all their
+  triangles are the target's self or near triangles, so the vertex-rule value the two
+  corrections would subtract for them is exactly their point-sum term; the corrections then
+  subtract only for the near triangles' outer (2-ring) nodes.  The near rule's points and
+  densities are tabulated once per call for every (triangle, starting corner)
+  (:func:`near_points`).  Same sums regrouped: equal to round-off (tests/test_kernels.py).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from capsule_fem.mesh.primitives import triangle_cross
+
+from .greens import stokeslet_dot
+
+FOUR_PI = 4.0 * np.pi
+
+
+@njit(cache=True)
+def nodal_geometry(x, tris, w, a):
+    """Lumped P1 nodal areas w (N,) and nodal area vectors a (N, 3) = sum_t A_t n_t / 3."""
+    w[:] = 0.0
+    a[:] = 0.0
+    for t in range(tris.shape[0]):
+        i0, i1, i2 = tris[t, 0], tris[t, 1], tris[t, 2]
+        c0, c1, c2 = triangle_cross(x, i0, i1, i2)
+        area3 = 0.5 * np.sqrt(c0 * c0 + c1 * c1 + c2 * c2) / 3.0
+        for i in (i0, i1, i2):
+            w[i] += area3
+            a[i, 0] += c0 / 6.0
+            a[i, 1] += c1 / 6.0
+            a[i, 2] += c2 / 6.0
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def stokeslet_sum(x, g, out):
+    """out_i = sum_{j != i} G(x_j - x_i) . g_j  (the bare N^2 point-Stokeslet sum)."""
+    n = x.shape[0]
+    for i in prange(n):
+        xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+        s0 = 0.0; s1 = 0.0; s2 = 0.0
+        for j in range(n):
+            r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
+            d2 = r0 * r0 + r1 * r1 + r2 * r2
+            # the j == i term is excluded: d2 == 0 there, mask it branch-free
+            inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
+            inv = inv * (d2 != 0.0)
+            c = (r0 * g[j, 0] + r1 * g[j, 1] + r2 * g[j, 2]) * inv * inv * inv
+            s0 += g[j, 0] * inv + r0 * c
+            s1 += g[j, 1] * inv + r1 * c
+            s2 += g[j, 2] * inv + r2 * c
+        out[i, 0] = s0; out[i, 1] = s1; out[i, 2] = s2
+
+
+@njit(cache=True, inline="always", fastmath=True)
+def _stresslet_target(i, x, a, q):
+    """sum_{j != i} (q_j - q_i) . T(x_j - x_i) . a_j at node i, q (N, 3): one row of the
+    vertex-rule double layer (shared by stresslet_sum and the matrix-free GMRES operator)."""
+    xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+    qi0 = q[i, 0]; qi1 = q[i, 1]; qi2 = q[i, 2]
+    s0 = 0.0; s1 = 0.0; s2 = 0.0
+    for j in range(x.shape[0]):
+        r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
+        d2 = r0 * r0 + r1 * r1 + r2 * r2
+        inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
+        inv = inv * (d2 != 0.0)
+        inv2 = inv * inv
+        c = (-6.0 * ((q[j, 0] - qi0) * r0 + (q[j, 1] - qi1) * r1 + (q[j, 2] - qi2) * r2)
+             * (r0 * a[j, 0] + r1 * a[j, 1] + r2 * a[j, 2]) * inv * inv2 * inv2)
+        s0 += r0 * c; s1 += r1 * c; s2 += r2 * c
+    return s0, s1, s2
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def stresslet_sum(x, a, q, out):
+    """out_i = sum_{j != i} (q_j - q_i) . T(x_j - x_i) . a_j   (vertex rule of K[q])."""
+    for i in prange(x.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = _stresslet_target(i, x, a, q)
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def stresslet_matrix(x, a, mat):
+    """Dense (3N, 3N) matrix of q -> K[q] (vertex rule, singularity subtracted)."""
+    n = x.shape[0]
+    for i in prange(n):
+        xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+        d00 = 0.0; d01 = 0.0; d02 = 0.0; d11 = 0.0; d12 = 0.0; d22 = 0.0
+        for j in range(n):
+            if j == i:
+                continue
+            r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
+            d2 = r0 * r0 + r1 * r1 + r2 * r2
+            inv = 1.0 / np.sqrt(d2)
+            c = -6.0 * (r0 * a[j, 0] + r1 * a[j, 1] + r2 * a[j, 2]) * inv / (d2 * d2)
+            # block (i, j): out_i,k += c r_k r_m q_j,m  (symmetric 3x3)
+            b00 = c * r0 * r0; b01 = c * r0 * r1; b02 = c * r0 * r2
+            b11 = c * r1 * r1; b12 = c * r1 * r2; b22 = c * r2 * r2
+            mat[3 * i, 3 * j] = b00; mat[3 * i, 3 * j + 1] = b01; mat[3 * i, 3 * j + 2] = b02
+            mat[3 * i + 1, 3 * j] = b01; mat[3 * i + 1, 3 * j + 1] = b11; mat[3 * i + 1, 3 * j + 2] = b12
+            mat[3 * i + 2, 3 * j] = b02; mat[3 * i + 2, 3 * j + 1] = b12; mat[3 * i + 2, 3 * j + 2] = b22
+            d00 += b00; d01 += b01; d02 += b02; d11 += b11; d12 += b12; d22 += b22
+        mat[3 * i, 3 * i] = -d00; mat[3 * i, 3 * i + 1] = -d01; mat[3 * i, 3 * i + 2] = -d02
+        mat[3 * i + 1, 3 * i] = -d01; mat[3 * i + 1, 3 * i + 1] = -d11; mat[3 * i + 1, 3 * i + 2] = -d12
+        mat[3 * i + 2, 3 * i] = -d02; mat[3 * i + 2, 3 * i + 1] = -d12; mat[3 * i + 2, 3 * i + 2] = -d22
+
+
+@njit(cache=True)
+def _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, nu, ci, gv, gw, vertex_rule):
+    """Self-triangle correction of node i for the density f - ci nu (see
+    stokeslet_self_correction); vertex_rule = False leaves out the vertex-rule subtraction
+    (the fused single layer, whose point sum skips the target's 1-ring instead)."""
+    nq = gv.shape[0]
+    s0 = 0.0; s1 = 0.0; s2 = 0.0
+    # density at the target vertex (its normal part is removed when ci is the target's
+    # normal load, see single_layer)
+    q00 = f[i, 0] - ci * nu[i, 0]; q01 = f[i, 1] - ci * nu[i, 1]; q02 = f[i, 2] - ci * nu[i, 2]
+    for k in range(ptr[i], ptr[i + 1]):
+        t = ring_tri[k]
+        c = ring_corner[k]
+        i1 = tris[t, (c + 1) % 3]
+        i2 = tris[t, (c + 2) % 3]
+        e10 = x[i1, 0] - x[i, 0]; e11 = x[i1, 1] - x[i, 1]; e12 = x[i1, 2] - x[i, 2]
+        e20 = x[i2, 0] - x[i, 0]; e21 = x[i2, 1] - x[i, 1]; e22 = x[i2, 2] - x[i, 2]
+        c0 = e11 * e22 - e12 * e21
+        c1 = e12 * e20 - e10 * e22
+        c2 = e10 * e21 - e11 * e20
+        area = 0.5 * np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        q10 = f[i1, 0] - ci * nu[i1, 0]; q11 = f[i1, 1] - ci * nu[i1, 1]; q12 = f[i1, 2] - ci * nu[i1, 2]
+        q20 = f[i2, 0] - ci * nu[i2, 0]; q21 = f[i2, 1] - ci * nu[i2, 1]; q22 = f[i2, 2] - ci * nu[i2, 2]
+        a0 = 0.0; a1 = 0.0; a2 = 0.0
+        for m in range(nq):
+            v = gv[m]
+            d0 = (1.0 - v) * e10 + v * e20
+            d1 = (1.0 - v) * e11 + v * e21
+            d2 = (1.0 - v) * e12 + v * e22
+            p0 = q00 + (1.0 - v) * q10 + v * q20
+            p1 = q01 + (1.0 - v) * q11 + v * q21
+            p2 = q02 + (1.0 - v) * q12 + v * q22
+            g0, g1, g2 = stokeslet_dot(d0, d1, d2, p0, p1, p2)
+            a0 += gw[m] * g0; a1 += gw[m] * g1; a2 += gw[m] * g2
+        if vertex_rule:
+            v10, v11, v12 = stokeslet_dot(e10, e11, e12, q10, q11, q12)
+            v20, v21, v22 = stokeslet_dot(e20, e21, e22, q20, q21, q22)
+            a0 -= (v10 + v20) / 3.0; a1 -= (v11 + v21) / 3.0; a2 -= (v12 + v22) / 3.0
+        s0 += area * a0; s1 += area * a1; s2 += area * a2
+    return s0, s1, s2
+
+
+@njit(cache=True, parallel=True)
+def stokeslet_self_correction(x, tris, ptr, ring_tri, ring_corner, f, nu, c, gv, gw, out):
+    """out_i += sum over triangles t containing node i of
+    [Duffy-rule Int_t G(x - x_i) . q dS  -  vertex-rule value (A_t/3) sum_{a != i} G(x_a - x_i) . q_a],
+    q = f - c_i nu the target's density (c = 0: plain f).
+
+    ptr/ring_tri/ring_corner: CSR list of the triangles around each node and the corner
+    (0, 1, 2) the node occupies.  gv, gw: Gauss-Legendre nodes and weights on [0, 1].
+    Duffy with the u-integral exact: Int_t G . f dS = A Int_0^1 G(d(v)) . (f_i + (1-v) f_1 + v f_2) dv,
+    d(v) = (1 - v)(x_1 - x_i) + v (x_2 - x_i)  (G is homogeneous of degree -1).
+    """
+    for i in prange(x.shape[0]):
+        s0, s1, s2 = _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, nu, c[i], gv, gw, True)
+        out[i, 0] += s0; out[i, 1] += s1; out[i, 2] += s2
+
+
+@njit(cache=True, fastmath=True)
+def near_points(x, tris, f, nu, gu, gw, area3, P):
+    """Quadrature points of every (triangle, starting corner) pair for the near correction:
+    the conical-product Gauss rule on the Duffy map from corner c, x = x_j0 + u (x_j1 - x_j0)
+    + u v (x_j2 - x_j1) (j0 = tris[t, c], CCW), Jacobian 2 A u.  Row p = (3 t + c) nq^2 +
+    mu nq + mv of P (3 M nq^2, 9) holds the point (columns 0-2), w_p f(x_p) (3-5) and
+    w_p nu(x_p) (6-8), w_p the rule's weight times the Jacobian and f, nu the P1
+    interpolants; area3[t] = A_t / 3.  These do not depend on the target, so they are made once
+    per call instead of once per (target, triangle).  Serial: O(M), ~0.02 ms or ~10 % of the
+    single layer at 162 nodes; as a prange loop of the fused kernel it cost 8 us more (1 thread)."""
+    nq = gu.shape[0]
+    nq2 = nq * nq
+    if P.shape[0] == 0:   # no near triangles (near_rings = 0)
+        return
+    if P.shape[0] != 3 * tris.shape[0] * nq2 or P.shape[1] != 9 or area3.shape[0] != tris.shape[0]:
+        raise ValueError("near_points: P must be (3 M nq^2, 9) and area3 (M,)")
+    # the rule on the reference triangle: barycentric b1, b2 and weight / (2 A) per point
+    B1 = np.empty(nq2); B2 = np.empty(nq2); W = np.empty(nq2)
+    for mu in range(nq):
+        for mv in range(nq):
+            k = mu * nq + mv
+            B1[k] = gu[mu] * (1.0 - gu[mv]); B2[k] = gu[mu] * gu[mv]; W[k] = gw[mu] * gw[mv] * gu[mu]
+    for t in range(tris.shape[0]):
+        for c in range(3):
+            j0 = tris[t, c]; j1 = tris[t, (c + 1) % 3]; j2 = tris[t, (c + 2) % 3]
+            x00 = x[j0, 0]; x01 = x[j0, 1]; x02 = x[j0, 2]
+            e10 = x[j1, 0] - x00; e11 = x[j1, 1] - x01; e12 = x[j1, 2] - x02
+            e20 = x[j2, 0] - x00; e21 = x[j2, 1] - x01; e22 = x[j2, 2] - x02
+            c0 = e11 * e22 - e12 * e21
+            c1 = e12 * e20 - e10 * e22
+            c2 = e10 * e21 - e11 * e20
+            jac = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)  # 2 A
+            if c == 0:
+                area3[t] = jac / 6.0
+            f00 = f[j0, 0]; f01 = f[j0, 1]; f02 = f[j0, 2]
+            g10 = f[j1, 0] - f00; g11 = f[j1, 1] - f01; g12 = f[j1, 2] - f02
+            g20 = f[j2, 0] - f00; g21 = f[j2, 1] - f01; g22 = f[j2, 2] - f02
+            n00 = nu[j0, 0]; n01 = nu[j0, 1]; n02 = nu[j0, 2]
+            m10 = nu[j1, 0] - n00; m11 = nu[j1, 1] - n01; m12 = nu[j1, 2] - n02
+            m20 = nu[j2, 0] - n00; m21 = nu[j2, 1] - n01; m22 = nu[j2, 2] - n02
+            base = (3 * t + c) * nq2
+            for k in range(nq2):
+                p = base + k
+                b1 = B1[k]; b2 = B2[k]; wgt = jac * W[k]
+                P[p, 0] = x00 + b1 * e10 + b2 * e20
+                P[p, 1] = x01 + b1 * e11 + b2 * e21
+                P[p, 2] = x02 + b1 * e12 + b2 * e22
+                P[p, 3] = wgt * (f00 + b1 * g10 + b2 * g20)
+                P[p, 4] = wgt * (f01 + b1 * g11 + b2 * g21)
+                P[p, 5] = wgt * (f02 + b1 * g12 + b2 * g22)
+                P[p, 6] = wgt * (n00 + b1 * m10 + b2 * m20)
+                P[p, 7] = wgt * (n01 + b1 * m11 + b2 * m21)
+                P[p, 8] = wgt * (n02 + b1 * m12 + b2 * m22)
+
+
+@njit(cache=True, fastmath=True)
+def _near_target(i, x, ptr, near_tc, near_slot, nnptr, nnode, ring1, wsub, area3, P, nq2, f, nu, ci,
+                 skip_ring1):
+    """Near-triangle correction of node i for the single layer of the density f - ci nu.
+
+    near_tc[k] = 3 t + c: the k-th near triangle t of node i and the corner c nearest the
+    target (chosen once by the caller), whose Duffy map from that corner gives the rule's
+    points in P (see near_points; the density at a point is P[p, 3:6] - ci P[p, 6:9]), minus
+    the vertex rule (A/3) sum_a G(x_a - x_i) . f_a that the point sum gave the triangle.
+
+    The vertex-rule part is merged per node: nnode[nnptr[i]:nnptr[i+1]] are the distinct
+    vertices of i's near triangles, near_slot[k] the positions of triangle k's vertices in that
+    list, and wsub[i, :] (scratch) accumulates sum over i's near triangles holding a node of
+    A_t / 3, so each node costs one Stokeslet instead of one per triangle holding it (~18
+    instead of ~52 per target on an icosphere).  skip_ring1: leave out the nodes flagged in
+    ring1 (the target's 1-ring neighbours: all their triangles are the target's self or near
+    triangles, so their vertex-rule weight is their whole lumped area, and the fused single
+    layer leaves them out of its point sum instead).
+    """
+    s0 = 0.0; s1 = 0.0; s2 = 0.0
+    xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+    m0 = nnptr[i]
+    for q in range(nnptr[i + 1] - m0):
+        wsub[i, q] = 0.0
+    for k in range(ptr[i], ptr[i + 1]):
+        tc = near_tc[k]
+        base = tc * nq2
+        for p in range(base, base + nq2):
+            v0, v1, v2 = stokeslet_dot(P[p, 0] - xi0, P[p, 1] - xi1, P[p, 2] - xi2,
+                                       P[p, 3] - ci * P[p, 6], P[p, 4] - ci * P[p, 7],
+                                       P[p, 5] - ci * P[p, 8])
+            s0 += v0; s1 += v1; s2 += v2
+        third = area3[tc // 3]
+        wsub[i, near_slot[k, 0]] += third
+        wsub[i, near_slot[k, 1]] += third
+        wsub[i, near_slot[k, 2]] += third
+    for q in range(nnptr[i + 1] - m0):
+        if skip_ring1 and ring1[m0 + q]:
+            continue
+        j = nnode[m0 + q]
+        wq = wsub[i, q]
+        v0, v1, v2 = stokeslet_dot(x[j, 0] - xi0, x[j, 1] - xi1, x[j, 2] - xi2,
+                                   f[j, 0] - ci * nu[j, 0], f[j, 1] - ci * nu[j, 1], f[j, 2] - ci * nu[j, 2])
+        s0 -= wq * v0; s1 -= wq * v1; s2 -= wq * v2
+    return s0, s1, s2
+
+
+@njit(cache=True, parallel=True)
+def near_correction(x, ptr, near_tc, near_slot, nnptr, nnode, ring1, wsub, area3, P, nq2, f, nu, c, out):
+    """out_i += near-triangle correction of the single layer of f - c_i nu (see _near_target;
+    P, area3 from near_points of the same f and nu)."""
+    for i in prange(x.shape[0]):
+        s0, s1, s2 = _near_target(i, x, ptr, near_tc, near_slot, nnptr, nnode, ring1, wsub, area3, P,
+                                  nq2, f, nu, c[i], False)
+        out[i, 0] += s0; out[i, 1] += s1; out[i, 2] += s2
+
+
+@njit(cache=True, parallel=True)
+def stresslet_flux(x, a, out):
+    """out_i = sum_{j != i} T(x_j - x_i) . a_j  (3, 3) per node: the vertex rule of
+    PV Int T_ijk n_k dS, which is -4 pi I on a closed surface."""
+    n = x.shape[0]
+    for i in prange(n):
+        for p in range(3):
+            for m in range(3):
+                out[i, p, m] = 0.0
+        for j in range(n):
+            if j == i:
+                continue
+            r0 = x[j, 0] - x[i, 0]; r1 = x[j, 1] - x[i, 1]; r2 = x[j, 2] - x[i, 2]
+            d2 = r0 * r0 + r1 * r1 + r2 * r2
+            c = -6.0 * (r0 * a[j, 0] + r1 * a[j, 1] + r2 * a[j, 2]) / (d2 * d2 * np.sqrt(d2))
+            r = (r0, r1, r2)
+            for p in range(3):
+                for m in range(3):
+                    out[i, p, m] += c * r[p] * r[m]
+
+
+@njit(cache=True)
+def normal_field(w, a, unit, nu):
+    """Nodal normal field of the normal-load subtraction: nu_j = a_j / |a_j| (unit = True: the
+    area-weighted vertex normal) or a_j / w_j (the lumped P1 projection of the face normals;
+    a uniform pressure p puts exactly the load p a_j / w_j on the nodes)."""
+    for j in range(a.shape[0]):
+        if unit:
+            s = 1.0 / np.sqrt(a[j, 0] * a[j, 0] + a[j, 1] * a[j, 1] + a[j, 2] * a[j, 2])
+        else:
+            s = 1.0 / w[j]
+        nu[j, 0] = a[j, 0] * s; nu[j, 1] = a[j, 1] * s; nu[j, 2] = a[j, 2] * s
+
+
+@njit(cache=True)
+def normal_load(f, nu, c):
+    """c_i = (f_i . nu_i) / (nu_i . nu_i): the multiple of the nodal normal field nu that
+    carries f's normal load at node i (f_i - c_i nu_i is tangential)."""
+    for i in range(f.shape[0]):
+        c[i] = ((f[i, 0] * nu[i, 0] + f[i, 1] * nu[i, 1] + f[i, 2] * nu[i, 2])
+                / (nu[i, 0] * nu[i, 0] + nu[i, 1] * nu[i, 1] + nu[i, 2] * nu[i, 2]))
+
+
+@njit(cache=True, inline="always", fastmath=True)
+def _point_sum(x, wf, wn, xi0, xi1, xi2, ci, j0, j1):
+    """sum_{j0 <= j < j1} G(x_j - x_i) . (wf_j - ci wn_j)  (no coincident node in the range)."""
+    s0 = 0.0; s1 = 0.0; s2 = 0.0
+    for j in range(j0, j1):
+        r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
+        inv = 1.0 / np.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+        g0 = wf[j, 0] - ci * wn[j, 0]
+        g1 = wf[j, 1] - ci * wn[j, 1]
+        g2 = wf[j, 2] - ci * wn[j, 2]
+        cc = (r0 * g0 + r1 * g1 + r2 * g2) * inv * inv * inv
+        s0 += g0 * inv + r0 * cc
+        s1 += g1 * inv + r1 * cc
+        s2 += g2 * inv + r2 * cc
+    return s0, s1, s2
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def single_layer(x, w, a, f, subtract, nu, c, tris, ptr, ring_tri, ring_corner, gv, gw, nptr,
+                 near_tc, near_slot, nnptr, nnode, ring1, wsub, area3, P, gq, gqw, skip_ptr, skip,
+                 ring_skipped, out):
+    """Fused single layer at the nodes, out_i = S[f - c_i nu](x_i): point sum with weights w,
+    self-triangle and near corrections, all of the target's own density f - c_i nu (one
+    parallel launch; same arithmetic as stokeslet_sum + the two corrections).
+
+    subtract: 0 = plain S[f] (c = 0); 1 / 2 = normal-load subtraction with the unit / lumped
+    nodal normal field nu = normal_field(w, a) and c_i = normal_load(f, nu) (both written to
+    the work arrays nu, c).  Then out_i = S[f](x_i) - c_i S[nu](x_i), which is consistent
+    because S[n] = 0 at the points of a closed surface (Pozrikidis 1992): the subtracted density
+    has no normal part at the target, which removes the O(h) far-field vertex-rule error of the
+    normal load, and a uniform normal load c nu gives exactly zero.
+    """
+    n = x.shape[0]
+    if subtract == 0:
+        c[:] = 0.0
+        nu[:, :] = 0.0
+    else:
+        normal_field(w, a, subtract == 1, nu)
+        normal_load(f, nu, c)
+    # pre-weighted densities: the pair loop then costs the floor's arithmetic + 3 FMAs
+    wf = np.empty((n, 3))
+    wn = np.empty((n, 3))
+    for j in range(n):
+        for k in range(3):
+            wf[j, k] = w[j] * f[j, k]
+            wn[j, k] = w[j] * nu[j, k]
+    if near_tc.shape[0] > 0:
+        near_points(x, tris, f, nu, gq, gqw, area3, P)
+    nq2 = gq.shape[0] * gq.shape[0]
+    for i in prange(n):
+        xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+        ci = c[i]
+        s0 = 0.0; s1 = 0.0; s2 = 0.0
+        # point sum over the nodes not in skip[skip_ptr[i]:skip_ptr[i+1]] (sorted): the target,
+        # and with ring_skipped its 1-ring too -- the vertex rule over its self and near
+        # triangles gives those nodes exactly their lumped weight, which the corrections would
+        # subtract again (so they subtract nothing for them)
+        start = 0
+        for e in range(skip_ptr[i], skip_ptr[i + 1]):
+            t0, t1, t2 = _point_sum(x, wf, wn, xi0, xi1, xi2, ci, start, skip[e])
+            s0 += t0; s1 += t1; s2 += t2
+            start = skip[e] + 1
+        t0, t1, t2 = _point_sum(x, wf, wn, xi0, xi1, xi2, ci, start, n)
+        s0 += t0; s1 += t1; s2 += t2
+        a0, a1, a2 = _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, nu, ci, gv, gw,
+                                  not ring_skipped)
+        b0, b1, b2 = _near_target(i, x, nptr, near_tc, near_slot, nnptr, nnode, ring1, wsub, area3, P,
+                                  nq2, f, nu, ci, ring_skipped)
+        out[i, 0] = s0 + a0 + b0; out[i, 1] = s1 + a1 + b1; out[i, 2] = s2 + a2 + b2
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def dense_matvec(mat, u, out):
+    """out = mat @ u in Numba threads (keeps BLAS threads from contending with Numba's)."""
+    n = mat.shape[0]
+    for i in prange(n):
+        acc = 0.0
+        for j in range(n):
+            acc += mat[i, j] * u[j]
+        out[i] = acc
+
+
+@njit(cache=True)
+def rigid_modes(x, w, V):
+    """V (3N, 6): the rigid motions (translations e_k, rotations e_k x (x - c) about the
+    w-weighted centroid c), orthonormalised by modified Gram-Schmidt in <u, v> = sum_j w_j u_j.v_j."""
+    n = x.shape[0]
+    c0 = 0.0; c1 = 0.0; c2 = 0.0; ws = 0.0
+    for j in range(n):
+        c0 += w[j] * x[j, 0]; c1 += w[j] * x[j, 1]; c2 += w[j] * x[j, 2]; ws += w[j]
+    c0 /= ws; c1 /= ws; c2 /= ws
+    V[:, :] = 0.0
+    for j in range(n):
+        r0 = x[j, 0] - c0; r1 = x[j, 1] - c1; r2 = x[j, 2] - c2
+        V[3 * j, 0] = 1.0
+        V[3 * j + 1, 1] = 1.0
+        V[3 * j + 2, 2] = 1.0
+        # e_x cross r = (0, -r2, r1); e_y cross r = (r2, 0, -r0); e_z cross r = (-r1, r0, 0)
+        V[3 * j + 1, 3] = -r2; V[3 * j + 2, 3] = r1
+        V[3 * j, 4] = r2; V[3 * j + 2, 4] = -r0
+        V[3 * j, 5] = -r1; V[3 * j + 1, 5] = r0
+    m = 3 * n
+    for k in range(6):
+        for l in range(k):
+            s = 0.0
+            for i in range(m):
+                s += w[i // 3] * V[i, l] * V[i, k]
+            for i in range(m):
+                V[i, k] -= s * V[i, l]
+        s = 0.0
+        for i in range(m):
+            s += w[i // 3] * V[i, k] * V[i, k]
+        s = 1.0 / np.sqrt(s)
+        for i in range(m):
+            V[i, k] *= s
+
+
+@njit(cache=True)
+def remove_rigid_part(w, V, wts, scale, out):
+    """out = w - scale V V^T W w (flat (3N,) vectors; V the orthonormal rigid modes, W the
+    nodal weights wts repeated per component): the undeflation u = w - kappa/(1+kappa) P w
+    of StokesSolver._solve_second_kind."""
+    m = w.shape[0]
+    coef = np.zeros(6)
+    for i in range(m):
+        wi = wts[i // 3] * w[i]
+        for k in range(6):
+            coef[k] += V[i, k] * wi
+    for i in range(m):
+        p = 0.0
+        for k in range(6):
+            p += V[i, k] * coef[k]
+        out[i] = w[i] - scale * p
+
+
+@njit(cache=True)
+def deflated_operator(ku, u, a, nv, w, V, kappa, out):
+    """out = u - kappa (D u - N u + P u) with D u = ku / (4 pi) - u (ku = K[u]),
+    N u = nv (a . u) / (a . nv) (normal-mode deflation), P u = V V^T W u (rigid modes)."""
+    m = u.shape[0]
+    au = 0.0
+    an = 0.0
+    for i in range(m):
+        au += a[i] * u[i]
+        an += a[i] * nv[i]
+    coef = np.zeros(6)
+    for i in range(m):
+        wu = w[i // 3] * u[i]
+        for k in range(6):
+            coef[k] += V[i, k] * wu
+    r = au / an
+    for i in range(m):
+        p = 0.0
+        for k in range(6):
+            p += V[i, k] * coef[k]
+        du = ku[i] / FOUR_PI - u[i] - nv[i] * r + p
+        out[i] = u[i] - kappa * du
+
+
+@njit(cache=True, inline="always")
+def _deflated_apply(dense, mat, x, a3, a, nv, w, V, kappa, u, ku, out):
+    """out = (I - kappa (D - N + P)) u through the dense matrix (dense) or the matrix-free
+    stresslet sum; ku is scratch (3N,).  Inlined, so that its prange loops become parallel
+    loops of the caller (calling a separately compiled parallel kernel from compiled code
+    slowed every later parallel launch ~100x under the OpenMP layer, measured)."""
+    n = x.shape[0]
+    if dense:
+        m3 = mat.shape[0]
+        for i in prange(m3):
+            acc = 0.0
+            for j in range(m3):
+                acc += mat[i, j] * u[j]
+            ku[i] = acc
+    else:
+        q = u.reshape((n, 3))   # views of the flat (3N,) vectors
+        kq = ku.reshape((n, 3))
+        for i in prange(n):
+            kq[i, 0], kq[i, 1], kq[i, 2] = _stresslet_target(i, x, a3, q)
+    deflated_operator(ku, u, a, nv, w, V, kappa, out)
+
+
+@njit(cache=True, inline="always")
+def _vdot(p, q):
+    s = 0.0
+    for i in range(p.shape[0]):
+        s += p[i] * q[i]
+    return s
+
+
+@njit(cache=True)
+def givens_column(H, cs, sn, g, k):
+    """GMRES least-squares update for Arnoldi column k: apply the previous Givens rotations
+    to H[:, k], make the new one that zeroes H[k+1, k], and rotate the residual vector g.
+    Shared by the compiled GMRES below and the Python one of the FMM path (_gmres.py)."""
+    for j in range(k):
+        t = cs[j] * H[j, k] + sn[j] * H[j + 1, k]
+        H[j + 1, k] = -sn[j] * H[j, k] + cs[j] * H[j + 1, k]
+        H[j, k] = t
+    d = np.hypot(H[k, k], H[k + 1, k])
+    cs[k] = H[k, k] / d
+    sn[k] = H[k + 1, k] / d
+    H[k, k] = d
+    H[k + 1, k] = 0.0
+    g[k + 1] = -sn[k] * g[k]
+    g[k] = cs[k] * g[k]
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def gmres_deflated(dense, mat, x, a3, a, nv, w, V, kappa, b, x0, tol, restart, max_iterations,
+                   sol):
+    """Restarted GMRES (modified Gram-Schmidt Arnoldi, Givens rotations) on the deflated
+    second-kind operator of :func:`_deflated_apply`, all in one compiled call (the same
+    algorithm as ``stokes.gmres``; it stops when the Givens residual estimate |g_k+1| of the
+    Arnoldi cycle is <= tol ||b||, or when the true residual ||b - A x|| <= tol ||b|| at the
+    start of a cycle -- the latter is the only check of a warm start that is already good).
+
+    Writes the solution into ``sol`` (3N,) and returns the number of Arnoldi matvecs."""
+    m3 = b.shape[0]
+    bnorm = np.sqrt(_vdot(b, b))
+    if bnorm == 0.0:
+        sol[:] = 0.0
+        return 0
+    sol[:] = x0
+    ku = np.empty(m3)
+    r = np.empty(m3)
+    total = 0
+    while True:
+        _deflated_apply(dense, mat, x, a3, a, nv, w, V, kappa, sol, ku, r)
+        for i in range(m3):
+            r[i] = b[i] - r[i]
+        beta = np.sqrt(_vdot(r, r))
+        if beta <= tol * bnorm or total >= max_iterations:
+            return total
+        m = min(restart, max_iterations - total)
+        Q = np.empty((m + 1, m3))
+        H = np.zeros((m + 1, m))
+        cs = np.zeros(m)
+        sn = np.zeros(m)
+        g = np.zeros(m + 1)
+        g[0] = beta
+        for i in range(m3):
+            Q[0, i] = r[i] / beta
+        k_done = 0
+        converged = False
+        for k in range(m):
+            wk = Q[k + 1]
+            _deflated_apply(dense, mat, x, a3, a, nv, w, V, kappa, Q[k], ku, wk)
+            total += 1
+            for j in range(k + 1):  # modified Gram-Schmidt
+                hj = _vdot(Q[j], wk)
+                H[j, k] = hj
+                for i in range(m3):
+                    wk[i] -= hj * Q[j, i]
+            h_sub = np.sqrt(_vdot(wk, wk))
+            H[k + 1, k] = h_sub
+            if h_sub > 0.0:
+                for i in range(m3):
+                    wk[i] /= h_sub
+            givens_column(H, cs, sn, g, k)
+            k_done = k + 1
+            if abs(g[k + 1]) <= tol * bnorm or h_sub == 0.0:  # converged or happy breakdown
+                converged = True
+                break
+        # back substitution H y = g (upper triangular k_done x k_done), then x += Q^T y
+        y = np.zeros(k_done)
+        for p in range(k_done - 1, -1, -1):
+            s = g[p]
+            for q in range(p + 1, k_done):
+                s -= H[p, q] * y[q]
+            y[p] = s / H[p, p]
+        for p in range(k_done):
+            yp = y[p]
+            for i in range(m3):
+                sol[i] += yp * Q[p, i]
+        if converged:
+            # |g[k+1]| is the residual norm of the updated iterate in exact arithmetic; the
+            # true relative residual was 5e-9 to 9.6e-9 at tol 1e-8 in every case checked
+            # (lambda 0.01 to 100, sphere and AR 2 / 5 spheroids, levels 2-3, dense and
+            # matrix-free): skip the confirming matvec, ~15 % of a lambda != 1 solve
+            return total

@@ -1,0 +1,391 @@
+"""Boundary-integral velocity of a closed membrane in an unbounded linear flow.
+
+Units: lengths a, velocities a*gammadot, force densities mu*gammadot with mu = 1 (the outer
+viscosity); the caller passes the membrane load f_m (force the membrane puts on the fluid per
+unit area, already divided by Ca) at the nodes.
+
+Equations (DESIGN.md section 1, Pozrikidis 1992), S[f] = Int G . f dS, D[q] = (1/4pi) PV Int q.T.n dS:
+
+* lambda = 1:   u = u_inf + S[f_m] / (8 pi)
+* lambda != 1:  u - kappa D[u] = 2/(1+lambda) u_inf + S[f_m] / (4 pi (1+lambda)),
+  kappa = (1 - lambda)/(1 + lambda).
+
+Wielandt deflation makes the second-kind operator uniformly well conditioned for
+lambda in [0.01, 100]:
+
+* normal mode (eigenvalue +1 of D, the lambda -> 0 trouble): D is replaced by
+  D - n_v (a . u) / (a . n_v), with a_j the nodal area vectors (a . u is the exact flux of
+  the P1 velocity through the polyhedron, zero for the true solution), n_v the vertex normals.
+  This changes the discrete solution only by its (spurious) volume flux.
+* rigid modes (eigenvalue -1, the lambda -> infinity trouble): D is replaced by D + P,
+  P the area-weighted orthogonal projector on the six rigid motions.  With singularity
+  subtraction the discrete D maps rigid motions to exactly minus themselves, so solving
+  (I - kappa (D - N + P)) w = rhs and setting u = w - kappa/(1+kappa) P w reproduces the
+  undeflated discrete solution exactly (see StokesSolver._solve_second_kind).
+
+The deflated system is solved by GMRES (restarted, relative residual ``tol``) in one compiled
+call (``_bim_kernels.gmres_deflated``), started
+from the linear extrapolation of the previous two calls' solutions (about 2 iterations per time
+step instead of 6-7 from the last solution alone, benchmarks/step.py); up to ``dense_max_nodes`` the double-layer matrix is
+assembled once per call (a dense LU of the same operator was over 20x slower at 162 nodes,
+benchmarks/stokes.py).  See _bim_kernels for the quadrature.
+
+Normal-load subtraction (Pozrikidis 1992): Int G(x0, x) . n(x) dS(x) = 0 for x0 on a closed
+surface, so S[f](x_i) = S[f - (f_i . n_i) n](x_i).  The solver evaluates the right-hand side
+with the discrete normal field nu (default: unit area-weighted vertex normals) and
+c_i = f_i . nu_i / |nu_i|^2 inside the fused kernel (same N^2 pass, no extra cost measured):
+the normal part of the density then vanishes at the target, which removes the O(h) error the
+far-field vertex rule makes on the normal load (its error from triangles a few h away), and a
+uniform normal load c nu gives exactly zero velocity.  Used for lambda = 1 and in the
+lambda != 1 right-hand side.  The tangential part of a load keeps the O(h) far-field error (no
+closed-form identity for a tangential density on a general surface).
+
+Accuracy (icospheres, levels 2-4, tests/test_stokes.py): the single layer of normal loads
+n Y_l converges as O(h^2) (l = 1, 2, 3; was O(h) without the subtraction), Int G . n dS = 0
+as O(h^1.3); Int G dS = (16 pi/3) I as O(h^1.9) at these levels and the uniform-traction
+translation as O(h^1.4) (lambda = 0.01) to O(h^2.9) (lambda = 100): a constant density is
+partly tangential, and without the subtraction its tangential and normal O(h) errors happened
+to cancel on the sphere (orders 2.0-3.8 then).  The double-layer spectrum and the Taylor rate
+converge as O(h^2).  At level 2 the error left on smooth normal loads is mostly the flat
+P1 geometry's: for n Y_2 the solver is 4.9 % off the sphere's value, converged quadrature on
+the same polyhedron 3.9 %; the unsubtracted rule's 2.0 % there came from a partial
+cancellation of its quadrature error against that geometric error.
+Volume drift of the AR-2 capsule benchmark scene (examples/prolate_shear.toml, volume
+correction off; fits of V/V0 - 1 against t): level 2: -2.3e-2 per unit time without the
+subtraction (t in [0, 2]), -6.9e-4 with it (t in [0, 2]; -2.5e-4 over [0, 10]; the lumped
+normal a_j / w_j gives -3.4e-3); level 3: -1.2e-2 without, -6.2e-5 with it (+3.5e-5 over
+[0, 10]); lambda = 5, level 2: -5.0e-3 without, -4.1e-4 with it.  GMRES needs 5-8 iterations
+(tol 1e-8, cold start) for lambda from 0.01 to 100 on a sphere, up to ~17 on an AR = 5 spheroid.
+
+Optional backend "fmm" (fmm3dpy, extra ``capsule-fem[fmm]``): the far-field point sums by the
+FMM at relative precision ``fmm_eps``, everything local unchanged (tests/test_fmm.py).  With
+the fmm3dpy 2.1.0 wheel (serial) it is slower than dense up to the sizes measured (10242
+nodes: 7x at lambda = 1, 8x at lambda = 5, fmm_eps = 1e-9, 1 thread); the extrapolated
+crossover is ~1e5 nodes (docs/performance.md section 2).  Dense stays the default.
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from capsule_fem.mesh.topology import (
+    near_nodes,
+    near_triangles,
+    near_vertices,
+    one_rings,
+    vertex_rings,
+)
+
+from . import _fmm
+from . import _kernels as bk
+from .flows import SimpleShear
+from .gmres import gmres
+from .quadrature import gauss_legendre_01
+
+__all__ = ["StokesSolver",]
+
+
+def _dot(a, b):
+    # einsum rather than BLAS: on 2 cores, OpenBLAS worker threads spinning beside Numba's
+    # OpenMP threads made a 0.6 ms solve take 50-100 ms (measured); einsum stays in-thread.
+    return np.einsum("i,i->", a, b)
+
+
+def rigid_modes(points, weights):
+    """The six rigid motions at the nodes, orthonormal in the weighted inner product
+    <u, v> = sum_j w_j u_j . v_j, as a (3N, 6) array (translations, then rotations about the
+    weighted centroid; modified Gram-Schmidt)."""
+    x = np.ascontiguousarray(points, dtype=np.float64)
+    V = np.empty((3 * x.shape[0], 6))
+    bk.rigid_modes(x, np.ascontiguousarray(weights, dtype=np.float64), V)
+    return V
+
+
+class StokesSolver:
+    """Membrane velocity at the nodes for a closed P1 surface (see module docstring).
+
+    Parameters
+    ----------
+    mesh : geometry.SurfaceMesh
+        Its triangles (connectivity) are fixed for the solver's life; the points are passed
+        to every call.
+    viscosity_ratio : float
+        lambda = inner / outer viscosity (> 0).
+    flow : flows.LinearFlow
+        Undisturbed flow (default simple shear (y, 0, 0)).
+    near_rings : int
+        Single layer: triangles within this many vertex rings beyond the node's own triangles
+        are re-integrated by a conical Gauss rule (0 disables).  Default 1, chosen by measured
+        accuracy and cost.  Max error of S[f] for a generic smooth f against an all-triangle
+        high-order quadrature on the same polyhedron (icosphere level 2 / 3): self only
+        3.5 % / 1.7 %, 1 ring 2.0 % / 1.0 %, 2 rings 1.3 % / 0.7 % (2.6x the near work).
+        The remainder is the O(h) error of the far vertex rule (see tests/test_stokes.py).
+    near_order, self_order : int
+        Gauss-Legendre points per direction of the near rule (2: within 6e-4 / 3e-4 of the
+        converged near rule at levels 2 / 3, 1.2x cheaper than 3) and of the 1-D Duffy
+        integral over the node's own triangles (8: ~1e-6 relative on a right isosceles
+        triangle, spectral).
+    normal_subtraction : "unit", "lumped" or None
+        Nodal normal field of the normal-load subtraction: "unit" (default) the unit
+        area-weighted vertex normals a_j / |a_j|; "lumped" a_j / w_j (a uniform pressure p
+        puts exactly p a_j / w_j on the nodes, so that load gives zero velocity); None
+        disables the subtraction (first-order single layer of the normal load).  Both fields
+        give O(h^2) for normal loads and the same errors on a sphere; "unit" was chosen for the
+        smaller volume drift measured in the capsule benchmark scene (see module docstring).
+    tol, restart, max_iterations : GMRES controls (relative residual).
+    extrapolate : bool
+        Start GMRES from the linear extrapolation of the last two solutions (default) rather
+        than from the last one; the answer is the same to ``tol``.
+    dense_max_nodes : int
+        Up to this many nodes the double-layer operator is assembled as a dense matrix once per
+        call (cheaper than on-the-fly sums over several GMRES iterations); above, matrix-free.
+        Dense backend only.
+    backend : "dense" or "fmm"
+        How the far-field point sums are evaluated.  "dense" (default): the O(N^2) Numba sums.
+        "fmm": fmm3dpy's fast multipole method (optional extra ``capsule-fem[fmm]``; ImportError
+        naming it otherwise) replaces only the point sums -- the single layer of f and of the
+        normal field, the stresslet sum of the double layer and its flux -- while the self and
+        near corrections and the deflation are unchanged; GMRES then runs in Python
+        (``_gmres.gmres``, same algorithm and stopping rule as the compiled one).
+    fmm_eps : float
+        Requested relative precision of the FMM (backend "fmm").
+    """
+
+    def __init__(self, mesh, viscosity_ratio: float = 1.0, flow=SimpleShear(), *, near_rings: int = 1,
+                 near_order: int = 2, self_order: int = 8, tol: float = 1e-8, restart: int = 40,
+                 max_iterations: int = 200, dense_max_nodes: int = 400,
+                 normal_subtraction: str | None = "unit", extrapolate: bool = True,
+                 backend: str = "dense", fmm_eps: float = 1e-9):
+        if normal_subtraction not in ("lumped", "unit", None):
+            raise ValueError(f"normal_subtraction must be 'lumped', 'unit' or None, got {normal_subtraction!r}")
+        if backend not in ("dense", "fmm"):
+            raise ValueError(f"backend must be 'dense' or 'fmm', got {backend!r}")
+        if backend == "fmm":
+            _fmm.require()
+            if not (np.isfinite(fmm_eps) and 0.0 < fmm_eps < 1.0):
+                raise ValueError(f"fmm_eps must be in (0, 1), got {fmm_eps!r}")
+        self.backend, self.fmm_eps = backend, float(fmm_eps)
+        self.normal_subtraction = normal_subtraction
+        self._subtract = {None: 0, "unit": 1, "lumped": 2}[normal_subtraction]
+        lam = float(viscosity_ratio)
+        if not np.isfinite(lam) or lam <= 0.0:
+            raise ValueError(f"viscosity_ratio must be a finite positive number, got {viscosity_ratio!r}")
+        self.viscosity_ratio = lam
+        self.flow = SimpleShear() if flow is None else flow  # flows are immutable: sharing is safe
+        self.triangles = np.ascontiguousarray(mesh.triangles, dtype=np.int64)
+        self.n_points = int(mesh.points.shape[0])
+        n = self.n_points
+        self._ring = vertex_rings(self.triangles, n)
+        if near_rings > 0:
+            nptr, ntc = near_triangles(self.triangles, mesh.points, near_rings)
+        else:
+            nptr, ntc = np.zeros(n + 1, np.int64), np.zeros(0, np.int64)
+        self._gs = gauss_legendre_01(self_order)
+        self._gn = gauss_legendre_01(near_order)
+        n_rule = 3 * self.triangles.shape[0] * int(near_order) ** 2 if near_rings > 0 else 0
+        # (ptr, tc, slot, node_ptr, node, ring1, scratch, area3, points): see
+        # _bim_kernels._near_target
+        ring_ptr, ring = one_rings(self.triangles, n)
+        self._near = ((nptr, ntc) + near_nodes(nptr, near_vertices(self.triangles, ntc), (ring_ptr, ring))
+                      + (np.zeros(self.triangles.shape[0]), np.zeros((n_rule, 9))))
+        # nodes the fused kernel's point sum leaves out: the target's 1-ring when near
+        # triangles are corrected (their vertex-rule weight is then all subtracted), else the
+        # target alone
+        self._ring_skipped = near_rings > 0
+        self._skip = (ring_ptr, ring) if near_rings > 0 else (np.arange(n + 1, dtype=np.int64),
+                                                              np.arange(n, dtype=np.int64))
+        self.tol, self.restart, self.max_iterations = float(tol), int(restart), int(max_iterations)
+        self.dense = n <= dense_max_nodes and backend == "dense"
+        self.kappa = (1.0 - lam) / (1.0 + lam)
+        # workspace
+        self._w = np.zeros(n)
+        self._c = np.zeros(n)
+        self._nu = np.zeros((n, 3))
+        self._a = np.zeros((n, 3))
+        self._out = np.zeros((n, 3))
+        self._mat = np.zeros((3 * n, 3 * n)) if (self.dense and lam != 1.0) else None
+        self._V = np.zeros((3 * n, 6))
+        self._w_prev = None
+        self.extrapolate = bool(extrapolate)
+        self._mat_none = np.zeros((1, 1))
+        self.last_iterations = 0      # GMRES iterations of the last velocity() call (0 for lambda = 1)
+        self.last_residual = None     # set only when GMRES hit max_iterations
+
+    # ------------------------------------------------------------------ geometry
+    def _geometry(self, points):
+        x = np.ascontiguousarray(points, dtype=np.float64)
+        if x.shape != (self.n_points, 3):
+            raise ValueError(f"points must have shape ({self.n_points}, 3), got {x.shape}")
+        bk.nodal_geometry(x, self.triangles, self._w, self._a)
+        return x
+
+    # ------------------------------------------------------------------ operators
+    def _single_layer_raw(self, x, f):
+        """Int G . f dS at the nodes (no prefactor), with the normal load subtracted when
+        enabled: S[f](x_i) - c_i S[nu](x_i); geometry must be current."""
+        f = np.ascontiguousarray(f, dtype=np.float64)
+        if self.backend == "fmm":
+            return self._single_layer_fmm(x, f)
+        out = np.empty((self.n_points, 3))
+        ptr, rt, rc = self._ring
+        g, gw = self._gn
+        bk.single_layer(x, self._w, self._a, f, self._subtract, self._nu, self._c, self.triangles,
+                        ptr, rt, rc, self._gs[0], self._gs[1], *self._near, g, gw, *self._skip,
+                        self._ring_skipped, out)
+        return out
+
+    def _single_layer_fmm(self, x, f):
+        """_single_layer_raw with the point sums of w f and w nu by the FMM (one tree), then
+        the same self and near corrections as the fused dense kernel."""
+        w, nu, c = self._w, self._nu, self._c
+        if self._subtract:
+            bk.normal_field(w, self._a, self._subtract == 1, nu)
+            bk.normal_load(f, nu, c)
+            p = _fmm.stokeslet_sums(x, np.stack([w[:, None] * f, w[:, None] * nu]), self.fmm_eps)
+            out = p[0] - c[:, None] * p[1]
+        else:
+            nu[:] = 0.0
+            c[:] = 0.0
+            out = _fmm.stokeslet_sums(x, w[:, None] * f, self.fmm_eps)[0]
+        out = np.ascontiguousarray(out)
+        ptr, rt, rc = self._ring
+        bk.stokeslet_self_correction(x, self.triangles, ptr, rt, rc, f, nu, c, self._gs[0], self._gs[1], out)
+        bk.near_points(x, self.triangles, f, nu, *self._gn, *self._near[7:])
+        bk.near_correction(x, *self._near, self._gn[0].shape[0] ** 2, f, nu, c, out)
+        return out
+
+    def _stresslet_fmm(self, x, q, flux):
+        """K[q] = sum_j (q_j - q_i) . T(x_j - x_i) . a_j by the FMM: the plain stresslet sum
+        minus q_i . M_i, M_i = ``flux`` (the stresslet flux of the area vectors)."""
+        return _fmm.stresslet_sum(x, q, self._a, self.fmm_eps)[0] - np.einsum("ipm,im->ip", flux, q)
+
+    def single_layer(self, points, f):
+        """(1/(8 pi)) Int G . f dS at the nodes: the velocity a P1 force density f (mu = 1)
+        induces in an unbounded fluid, (N, 3) (normal load subtracted, as in velocity())."""
+        x = self._geometry(points)
+        return self._single_layer_raw(x, f) / (8.0 * np.pi)
+
+    def double_layer(self, points, q):
+        """D[q] = (1/(4 pi)) PV Int q . T . n dS at the nodes, (N, 3) (rigid motions -> -q)."""
+        x = self._geometry(points)
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        if self.backend == "fmm":
+            out = self._stresslet_fmm(x, q, _fmm.stresslet_flux(x, self._a, self.fmm_eps))
+            return out / (4.0 * np.pi) - q
+        out = np.empty((self.n_points, 3))
+        bk.stresslet_sum(x, self._a, q, out)
+        return out / (4.0 * np.pi) - q
+
+    # ------------------------------------------------------------------ solve
+    def velocity(self, points, force_density, t: float = 0.0):
+        """Velocity (N, 3) of the nodes for the membrane load ``force_density`` (N, 3) on the
+        fluid (viscous units) and the undisturbed flow at time t."""
+        x = self._geometry(points)
+        f = np.asarray(force_density, dtype=np.float64)
+        if f.shape != (self.n_points, 3):
+            raise ValueError(f"force_density must have shape ({self.n_points}, 3), got {f.shape}")
+        uinf = self.flow.velocity(x, t)
+        lam = self.viscosity_ratio
+        s = self._single_layer_raw(x, f)
+        if lam == 1.0:
+            self.last_iterations = 0
+            s *= 1.0 / (8.0 * np.pi)
+            s += uinf
+            return s
+        rhs = (2.0 / (1.0 + lam)) * uinf + s / (4.0 * np.pi * (1.0 + lam))
+        return self._solve_second_kind(x, rhs)
+
+    # ------------------------------------------------------------------ warm start
+    @property
+    def warm_start(self):
+        """What the solver carries from one :meth:`velocity` call to the next: the last
+        second-kind solution, or the last two stacked (2, 3N), or None (cold, and always
+        None at lambda = 1).  A copy; give it back with :meth:`set_warm_start` to make the
+        next call repeat bitwise what it would have done (restarts, observers)."""
+        return None if self._w_prev is None else np.array(self._w_prev)
+
+    def set_warm_start(self, w, iterations: int | None = None) -> None:
+        """Restore a warm start saved from :attr:`warm_start` (None: cold start), and
+        optionally the GMRES iteration count reported by :attr:`last_iterations`."""
+        self._w_prev = None if w is None else np.array(w, dtype=np.float64)
+        if iterations is not None:
+            self.last_iterations = int(iterations)
+
+    def _initial_guess(self, b):
+        """GMRES start: linear extrapolation 2 w_n - w_(n-1) of the last two solutions when
+        both are known (its error is O(dt^2) along a trajectory instead of O(dt): about half
+        the iterations in the runner, benchmarks/step.py), else the last solution, else b.
+        ``_w_prev`` holds the last solution, or the last two stacked (2, 3N); either form
+        round-trips through Model.solver_state / restore_solver_state."""
+        wp = self._w_prev
+        if wp is None:
+            return b
+        wp = np.asarray(wp, dtype=np.float64)
+        if wp.ndim == 2:
+            return 2.0 * wp[0] - wp[1] if self.extrapolate else wp[0].copy()
+        return wp.reshape(-1).copy()
+
+    def _remember(self, w):
+        wp = self._w_prev
+        if wp is None or not self.extrapolate:
+            self._w_prev = w
+            return
+        wp = np.asarray(wp, dtype=np.float64)
+        last = wp[0] if wp.ndim == 2 else wp.reshape(-1)
+        self._w_prev = np.stack([w, last])
+
+    def _solve_second_kind(self, x, rhs):
+        """Solve u - kappa D[u] = rhs with normal-mode and rigid-mode Wielandt deflation."""
+        n = self.n_points
+        kap = self.kappa
+        a = self._a.reshape(-1)
+        nv3 = np.empty((n, 3))
+        bk.normal_field(self._w, self._a, True, nv3)    # unit vertex normals a_j / |a_j|
+        nv = nv3.reshape(-1)
+        V = self._V
+        bk.rigid_modes(x, self._w, V)
+        wts = self._w
+        fmm = self.backend == "fmm"
+        flux = _fmm.stresslet_flux(x, self._a, self.fmm_eps) if fmm else None
+        if self.dense:
+            mat = self._mat
+            bk.stresslet_matrix(x, self._a, mat)
+        else:
+            mat = self._mat_none
+
+        def matvec(u):  # the residual report after max_iterations; the operator of the fmm path
+            if fmm:
+                ku = self._stresslet_fmm(x, u.reshape(n, 3), flux).reshape(-1)
+            elif self.dense:
+                ku = mat @ u
+            else:
+                out = np.empty((n, 3))
+                bk.stresslet_sum(x, self._a, u.reshape(n, 3), out)
+                ku = out.reshape(-1)
+            res = np.empty_like(u)
+            bk.deflated_operator(ku, u, a, nv, wts, V, kap, res)
+            return res
+
+        b = rhs.reshape(-1)
+        w0 = self._initial_guess(b)
+        # GMRES in one compiled call (a Python-level loop cost more than the
+        # operator at 162 nodes: benchmarks/step.py)
+        if fmm:  # the FMM cannot be called from compiled code: Python GMRES, same algorithm
+            w, its = gmres(matvec, b, w0, self.tol, self.restart, self.max_iterations)
+        else:
+            w = np.empty_like(b)
+            its = int(bk.gmres_deflated(self.dense, mat, x, self._a, a, nv, wts, V, kap, b, w0,
+                                        self.tol, self.restart, self.max_iterations, w))
+        self.last_residual = None
+        if its >= self.max_iterations:
+            r = b - matvec(w)
+            self.last_residual = float(np.sqrt(_dot(r, r) / max(_dot(b, b), 1e-300)))
+        if self.last_residual is not None and self.last_residual > self.tol:
+            warnings.warn(f"StokesSolver: GMRES stopped after {its} iterations at relative residual "
+                          f"{self.last_residual:.2e} > tol {self.tol:.1e}", RuntimeWarning, stacklevel=3)
+        self._remember(w)
+        self.last_iterations = its
+        u = np.empty_like(w)
+        bk.remove_rigid_part(w, V, wts, kap / (1.0 + kap), u)   # w - kappa/(1+kappa) P w
+        return u.reshape(n, 3)
