@@ -1,7 +1,7 @@
 """Synthetic orientation and marker series for the orbit-analysis tests.
 
 Jeffery orbits of a rigid spheroid (Jeffery 1922, Proc. R. Soc. Lond. A 102, 161-179) in
-``u = (y, 0, 0)`` with our angles (DESIGN.md section 1: theta from the vorticity axis z,
+``u = (y, 0, 0)`` with our angles (docs/theory.md "Units and conventions": theta from the vorticity axis z,
 phi from y towards x).  Jeffery's equation ``p' = W p + B (E p - (p.E.p) p)``,
 ``B = (r^2 - 1)/(r^2 + 1)``, gives
 
@@ -77,7 +77,7 @@ def tank_treading_markers(p, ar, chi):
 
 
 def rolling_markers(t, ar):
-    """A spheroid along z spinning rigidly at 1/2 about -z (DESIGN.md section 5)."""
+    """A spheroid along z spinning rigidly at 1/2 about -z (docs/theory.md "Reference values")."""
     a2, _, a1 = spheroid_semi_axes(ar)
     n = len(t)
     tips = [np.tile([0.0, 0.0, a1], (n, 1)), np.tile([0.0, 0.0, -a1], (n, 1))]

@@ -2,7 +2,7 @@
 
 Convergence tests fit the observed order p in err ~ h^p over levels 2, 3, 4 (h halves
 per level), as pytential's EOC recorder does.  The cotangent operators are not
-pointwise convergent on irregular meshes (DESIGN.md section 5), so energies and
+pointwise convergent on irregular meshes (docs/theory.md "Reference values"), so energies and
 integrated loads are tested.
 """
 import numpy as np
@@ -96,7 +96,7 @@ def test_numba_equals_skfem_oracle(level, c0):
 
 
 def test_sphere_energy():
-    # DESIGN.md section 5: E = 8 pi K_B for c0 = 0; issue 2: within 3% / 0.8% at 162 / 642
+    # docs/theory.md "Reference values": E = 8 pi K_B for c0 = 0; issue 2: within 3% / 0.8% at 162 / 642
     # nodes and second-order convergence over levels 2-4 (observed order 1.99)
     kb = 0.7
     errs = []
@@ -116,11 +116,11 @@ def test_sphere_energy_is_radius_independent():
 
 
 def test_sphere_spontaneous_curvature_normal_force():
-    # DESIGN.md section 5: sphere R = 1, c0 = 1: f_b = +K_B n (outward), from
+    # docs/theory.md "Reference values": sphere R = 1, c0 = 1: f_b = +K_B n (outward), from
     # E(R) = 2 pi K_B (R - 2)^2, -dE/dR / (4 pi R^2) = K_B at R = 1.
     # (a) the integrated normal load converges to K_B at 2nd order (observed 1.99);
     # (b) pointwise within 2% at level 3 (observed 1.65%; Meyer's operator is not
-    #     pointwise convergent, DESIGN.md section 5);
+    #     pointwise convergent, docs/theory.md "Reference values");
     # (c) the discrete energy has the same slope: -dE_h/dR / A_h -> K_B (central FD).
     kb = 0.4
     errs = []
@@ -140,7 +140,7 @@ def test_sphere_spontaneous_curvature_normal_force():
 
 
 def test_spheroid_energy():
-    # DESIGN.md section 5: semi-axes (1, 1, 2) (NOT equal volume): E = 30.9032 K_B.
+    # docs/theory.md "Reference values": semi-axes (1, 1, 2) (NOT equal volume): E = 30.9032 K_B.
     # Observed order ~2 over levels 2-4; Richardson extrapolation of levels 3, 4 with
     # that order recovers the reference to its quoted 6 digits (observed 2e-5): 1e-4.
     errs, energies = [], []
@@ -259,7 +259,7 @@ def test_variational_net_force_and_torque_vanish(c0):
 
 def test_variational_rest_shape_and_sphere_load():
     # "rest": phi = 0 makes every term of the gradient vanish (round-off, as above);
-    # sphere c0 = 1: the integrated normal load -> +K_B (DESIGN.md section 5), observed
+    # sphere c0 = 1: the integrated normal load -> +K_B (docs/theory.md "Reference values"), observed
     # error 8e-5 / 1.5e-5 / 2.3e-6 at levels 2-4 (order > 2): assert 2e-4 and order > 2
     m = spheroid(3.0, 3)
     mem = Membrane(m, Skalak(10.0), 0.2, "rest", bending_force="variational")

@@ -1,6 +1,6 @@
 """``capsule-fem analyze`` (capsule_fem.cli.analyze) on a synthetic run directory: a rigid
 AR = 2 spheroid tumbling on its Jeffery orbit (Jeffery 1922, period 2 pi (r + 1/r),
-DESIGN.md section 5) with a particle stress of known mean, written with the project's
+docs/theory.md "Reference values") with a particle stress of known mean, written with the project's
 own diagnostics writer."""
 import argparse
 import json

@@ -1,7 +1,7 @@
 """Integrators, adaptive step, event landing, stability guards, drop kinematics.
 
 Orders are asserted as the slope of log(error) vs log(h) over three step sizes
-(an EOC fit, DESIGN.md section 4); tolerances on the slope (+-0.25) allow for the
+(an EOC fit, docs/theory.md "How we test"); tolerances on the slope (+-0.25) allow for the
 pre-asymptotic constant that a three-point fit still sees.
 """
 import numpy as np

@@ -19,7 +19,7 @@ Tolerance sources:
   (dt = 0.044, deformation D ~ 0.7, docs/stability.md) and <= 3e-5 elsewhere; the
   bound is therefore 1e-4 for Ca <= 3 and 1e-3 for Ca = 10 (a factor >= 3 above the
   measurements, and 100x below the guard dynamics.Guards.max_volume_change = 0.1).
-* Area, Skalak: the area modulus is K = G (1 + 2C) (DESIGN.md section 5) and the viscous
+* Area, Skalak: the area modulus is K = G (1 + 2C) (docs/theory.md "Reference values") and the viscous
   tension scale is mu gammadot a, so |A/A0 - 1| ~ Ca (few) / (1 + 2C); we allow
   5 Ca / (1 + 2C) (measured 0.016 at Ca 0.2 = 0.34 of the bound; 0.12 at Ca 3 = 0.17 of
   it), and never more than the guard's max_area_change = 2 (Ca 10: measured 0.23).

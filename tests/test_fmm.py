@@ -152,7 +152,7 @@ def test_fmm_rigid_body_flow_is_reproduced(fmm3dpy, lam):
 
 @pytest.mark.parametrize("lam", [1.0, 5.0])
 def test_fmm_uniform_traction_translates_sphere(fmm3dpy, lam):
-    # DESIGN.md section 5: uniform traction F/(4 pi a^2) moves a sphere at U = F/(6 pi mu a) for
+    # docs/theory.md "Reference values": uniform traction F/(4 pi a^2) moves a sphere at U = F/(6 pi mu a) for
     # every lambda.  Level 3: the dense solver's discretisation error there is 4.2e-3 (lambda =
     # 1) to 6.3e-3 (lambda = 0.01) (tests/test_stokes.py); 8e-3 allowed, and the FMM must add
     # nothing beyond eps (tol 1e-10: GMRES term negligible).

@@ -38,7 +38,7 @@ def test_spheroid_equal_volume_and_axes(kind, ar):
     m = g.spheroid(ar, 4, kind)
     # discrete volume of a level-4 inscribed mesh: within the sphere's own deficit (0.22%) times ~AR
     assert m.volume() == pytest.approx(4 * np.pi / 3, rel=3e-3 * ar)
-    # gyration tensor of a solid ellipsoid is diag(a^2,b^2,c^2)/5 (DESIGN.md / standard moments)
+    # gyration tensor of a solid ellipsoid is diag(a^2,b^2,c^2)/5 (docs/theory.md "Reference values" / standard moments)
     gy = g.gyration_tensor(m.points, m.triangles)
     assert np.allclose(np.sqrt(5 * np.diag(gy)), axes, rtol=4e-3)
     assert np.allclose(gy - np.diag(np.diag(gy)), 0, atol=1e-12)

@@ -1,4 +1,4 @@
-"""Membrane laws against closed forms (DESIGN.md section 5) and hypothesis checks.
+"""Membrane laws against closed forms (docs/theory.md "Reference values") and hypothesis checks.
 
 Tolerances: closed forms evaluated in float64 agree to ~1e-15 relative; we allow
 1e-12 (a few hundred ulps of cancellation in l^2 - 1).  Finite-difference checks use
@@ -18,7 +18,7 @@ ELASTIC = [Skalak(1.0), Skalak(10.0), NeoHookean()]
 
 
 def test_skalak_reference_values():
-    # DESIGN.md section 5: Skalak C=10 at (1.2, 1.0): T1 = 5.808 G, T2 = 5.280 G (exact decimals)
+    # docs/theory.md "Reference values": Skalak C=10 at (1.2, 1.0): T1 = 5.808 G, T2 = 5.280 G (exact decimals)
     T1, T2 = Skalak(10.0).tensions(1.2, 1.0)
     assert T1 == pytest.approx(5.808, rel=RTOL)
     assert T2 == pytest.approx(5.280, rel=RTOL)
@@ -89,7 +89,7 @@ def test_pure_areal(J):
 
 @pytest.mark.parametrize("law,K", [(Skalak(1.0), 3.0), (Skalak(10.0), 21.0), (NeoHookean(), 3.0)])
 def test_small_strain_moduli(law, K):
-    # DESIGN.md section 5: K = G(1 + 2C) Skalak, 3G neo-Hookean; shear modulus G = 1:
+    # docs/theory.md "Reference values": K = G(1 + 2C) Skalak, 3G neo-Hookean; shear modulus G = 1:
     # T = K (J - 1) + O(eps^2) and T1 - T2 = 2 G (e1 - e2) + O(eps^2); eps = 1e-6 -> rel error ~1e-5
     assert law.area_modulus == K
     eps = 1e-6

@@ -1,7 +1,7 @@
 """Orbit analysis (capsule_fem.post.orbits) on synthetic series with known answers.
 
 Jeffery orbits (Jeffery 1922; closed form derived in tests/_orbit_series.py) give the
-period exactly: T = 2 pi (r + 1/r) (DESIGN.md section 5).  Mode tests use series built
+period exactly: T = 2 pi (r + 1/r) (docs/theory.md "Reference values").  Mode tests use series built
 to be unambiguous examples of each mode as the paper (Section III) describes it.
 """
 import numpy as np
@@ -99,7 +99,7 @@ def test_log_rolling_C0_is_rolling():
     assert a.plateau.settled
     # theta = 0 exactly: theta_bar_eq = 0 to float64 round-off
     assert abs(a.plateau.theta_bar_eq) < 1e-12
-    # period from the membrane spin at 1/2 (rigid rotation, DESIGN.md section 5): 4 pi;
+    # period from the membrane spin at 1/2 (rigid rotation, docs/theory.md "Reference values"): 4 pi;
     # the marker azimuth is linear in t, so the crossing interpolation is exact (round-off)
     assert a.period.source == "membrane spin"
     assert abs(a.period.period - 4 * np.pi) < 1e-9

@@ -122,7 +122,7 @@ def test_draft_run_end_to_end_and_resume(tmp_path):
     expected = 0.05 * 0.1 * shortest_edge(ref.points, ref.triangles)
     assert np.asarray(d["dt"])[0] == pytest.approx(expected, rel=1e-12)
     # the sphere stays a capsule: a small, finite deformation after 0.2 strain units
-    # (D grows at 5 / (2 (2 lambda + 3)) = 0.5 per unit time initially, DESIGN.md section 5,
+    # (D grows at 5 / (2 (2 lambda + 3)) = 0.5 per unit time initially, docs/theory.md "Reference values",
     # so D(0.2) < 0.1); a check that the preset's larger step gave a sane run
     D = np.asarray(d["taylor_deformation"])
     assert np.all(np.isfinite(D)) and 0.0 < D[-1] < 0.1

@@ -55,7 +55,7 @@ def weights(m):
 
 # ----------------------------------------------------------------------------- identities
 def test_single_layer_of_constant_is_16pi_over_3(spheres):
-    # DESIGN.md section 5: Int G dS = (16 pi a / 3) I at a point of the sphere.
+    # docs/theory.md "Reference values": Int G dS = (16 pi a / 3) I at a point of the sphere.
     def err(m, s):
         n = m.n_points
         cols = [s.single_layer(m.points, np.tile(np.eye(3)[k], (n, 1))) * 8 * np.pi for k in range(3)]
@@ -69,7 +69,7 @@ def test_single_layer_of_constant_is_16pi_over_3(spheres):
 
 
 def test_single_layer_of_normal_vanishes(spheres):
-    # DESIGN.md section 5: Int G . n dS = 0 (exact normal of the sphere at the nodes).  With the
+    # docs/theory.md "Reference values": Int G . n dS = 0 (exact normal of the sphere at the nodes).  With the
     # normal-load subtraction the result is S_h[n - c_i nu], nu the discrete vertex normals, an
     # O(h^2) difference; measured 6.8e-4, 3.0e-4, 1.1e-4 (order 1.3, local orders rising to 1.7
     # at level 5: pre-asymptotic).  Without the subtraction: 4.1e-3, 2.1e-3, 1.1e-3 (order 0.97).
@@ -156,7 +156,7 @@ def test_uniform_normal_load_gives_zero_velocity(field, lam):
 
 
 def test_stresslet_flux_is_minus_4pi(spheres):
-    # DESIGN.md section 5: PV Int T_ijk n_k dS = -4 pi delta_ij.  The bare (unsubtracted) vertex
+    # docs/theory.md "Reference values": PV Int T_ijk n_k dS = -4 pi delta_ij.  The bare (unsubtracted) vertex
     # rule of this principal value converges at O(h) (measured 0.18, 0.089, 0.042: order 1.0),
     # which is why the solver subtracts the singularity.
     def err(m, s):
@@ -170,7 +170,7 @@ def test_stresslet_flux_is_minus_4pi(spheres):
 
 def test_double_layer_of_constant_and_rigid_motions_is_exact(spheres):
     # With singularity subtraction, q(x) - q(x_i) of a rigid motion is Omega x r, orthogonal to
-    # r, so every stresslet term vanishes and D[q] = -q exactly (DESIGN.md section 5: rigid
+    # r, so every stresslet term vanishes and D[q] = -q exactly (docs/theory.md "Reference values": rigid
     # motions have eigenvalue -1).  Tolerance: float64 round-off.
     rng = np.random.default_rng(3)
     for lev in LEVELS:
@@ -181,7 +181,7 @@ def test_double_layer_of_constant_and_rigid_motions_is_exact(spheres):
 
 
 def test_double_layer_spectrum_on_sphere(spheres):
-    """DESIGN.md section 5 eigenvalues of D[q] = (1/4pi) PV Int q.T.n dS on the unit sphere.
+    """docs/theory.md "Reference values" eigenvalues of D[q] = (1/4pi) PV Int q.T.n dS on the unit sphere.
 
     Fields (n = x on the unit sphere; Y = x y, a degree-2 solid harmonic):
       normal mode          q = n                                   -> +1
@@ -225,7 +225,7 @@ def test_double_layer_spectrum_on_sphere(spheres):
 # ----------------------------------------------------------------------------- physics
 @pytest.mark.parametrize("lam", [0.01, 0.2, 1.0, 5.0, 100.0])
 def test_uniform_traction_translates_sphere_at_stokes_velocity(spheres, lam):
-    # DESIGN.md section 5: uniform traction F/(4 pi a^2) on a sphere moves it rigidly at
+    # docs/theory.md "Reference values": uniform traction F/(4 pi a^2) on a sphere moves it rigidly at
     # U = F / (6 pi mu a) for every lambda.  Measured errors, levels 2-4, with the normal-load
     # subtraction: lambda = 0.01: 1.7e-2, 6.3e-3, 2.4e-3 (order 1.4); 0.2: order 1.55;
     # 1: 1.5e-2, 4.2e-3, 1.1e-3 (1.9); 5: 2.4; 100: 1.4e-2, 2.7e-3, 2.5e-4 (2.9).  A constant
@@ -249,7 +249,7 @@ def test_uniform_traction_translates_sphere_at_stokes_velocity(spheres, lam):
 
 @pytest.mark.parametrize("lam", [0.01, 0.2, 5.0, 100.0])
 def test_unloaded_sphere_in_shear_deforms_at_taylor_rate(spheres, lam):
-    # DESIGN.md section 5: an unloaded spherical capsule (or a clean drop at t = 0) in simple shear
+    # docs/theory.md "Reference values": an unloaded spherical capsule (or a clean drop at t = 0) in simple shear
     # starts deforming at dD/dt = 5 / (2 (2 lambda + 3)).  A normal velocity u.n = k n.E.n
     # (E_xy = 1/2, so n.E.n = n_x n_y in [-1/2, 1/2]) gives dD/dt = k / 2, hence
     # u.n = 5/(2 lambda + 3) n_x n_y.  This exercises the second-kind equation with a flow but no

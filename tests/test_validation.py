@@ -1,4 +1,4 @@
-"""Validation of whole runs against theory (issue 4, item 9; DESIGN.md section 5).
+"""Validation of whole runs against theory (issue 4, item 9; docs/theory.md "Reference values").
 
 Every run here goes through the real runner (scene -> model -> AB2 -> diagnostics)
 with the real membrane and Stokes solver.  Tolerances come from the errors
@@ -57,7 +57,7 @@ def _initial_rate(d):
 @pytest.mark.parametrize("law, lam", [("skalak", 1.0), ("neo-hookean", 5.0)])
 def test_initial_deformation_rate(tmp_path, law, lam):
     # Barthes-Biesel: an unstressed spherical membrane first deforms like a tension-free
-    # drop, dD/dt = 5 / (2 (2 lambda + 3)) (DESIGN.md section 5), whatever the law and Ca.
+    # drop, dD/dt = 5 / (2 (2 lambda + 3)) (docs/theory.md "Reference values"), whatever the law and Ca.
     # Ca = 0.5 keeps the elastic response second order over the fitted t <= 0.02.
     expected = 5.0 / (2.0 * (2.0 * lam + 3.0))
     errs = []

@@ -28,7 +28,7 @@ after one integration by parts, so the load on the fluid per unit area is
 Checks: a sphere R with c0 = 0 is force-free; with c0 = 1, R = 1, f_b = +K_B n
 (outward), matching -dE/dR / (4 pi R^2) for E(R) = 2 pi K_B (R - 2)^2.  When c0 is a
 field, the Laplace-Beltrami acts on (2H + c0), so the rest shape with c0 = -2 H_rest
-is force-free (DESIGN.md section 1).
+is force-free (docs/theory.md "Units and conventions").
 
 Discretisation (Meyer, Desbrun, Schroeder & Barr 2003)
 ------------------------------------------------------

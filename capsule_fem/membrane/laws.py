@@ -80,7 +80,7 @@ class MembraneLaw:
 class Skalak(MembraneLaw):
     """Skalak et al. (1973), paper Eq. 2: W = (1/4)[I1^2 + 2 I1 - 2 I2 + C I2^2].
 
-    T1 = (l1/l2) [l1^2 - 1 + C l2^2 (l1^2 l2^2 - 1)] (DESIGN.md section 5).
+    T1 = (l1/l2) [l1^2 - 1 + C l2^2 (l1^2 l2^2 - 1)] (docs/theory.md "Reference values").
     Small-strain area modulus K = 1 + 2C.
     """
 
@@ -115,7 +115,7 @@ class NeoHookean(MembraneLaw):
     """Zero-thickness neo-Hookean membrane: W = (1/2)[l1^2 + l2^2 - 3 + 1/(l1 l2)^2]
     = (1/2)[I1 - 1 + 1/(1 + I2)].
 
-    T1 = (1/(l1 l2)) [l1^2 - 1/(l1 l2)^2] (DESIGN.md section 5); area modulus K = 3.
+    T1 = (1/(l1 l2)) [l1^2 - 1/(l1 l2)^2] (docs/theory.md "Reference values"); area modulus K = 3.
     """
 
     kernel_code = NEO_HOOKEAN

@@ -5,7 +5,7 @@ Conventions
 * G = 1 units: forces in G a, force densities in G, energies in G a^2,
   ``bending_modulus`` = K_B / (a^2 G).  The runner divides loads by Ca.
 * Load sign: ``force_density`` is f_m = -dE/dx per unit area, the load the
-  membrane puts on the fluid (DESIGN.md section 1).  Per node it is the nodal
+  membrane puts on the fluid (docs/theory.md "Units and conventions").  Per node it is the nodal
   force divided by the lumped P1 nodal area of the CURRENT configuration
   (sum of A_t / 3 over the adjacent triangles), so sum_i f_i A_i = total force.
 * Outward normal n; mean curvature from Delta_s x = 2 H n (H = -1/R on a sphere).

@@ -13,7 +13,7 @@ for a drop); the model divides them by the capillary number to get viscous units
 
 Orientation: spheroids are built with their symmetry axis along z and rotated so
 that axis becomes ``p = (sin th sin ph, sin th cos ph, cos th)`` for
-``orientation_deg = [phi0, theta0]`` (DESIGN.md section 1) by
+``orientation_deg = [phi0, theta0]`` (docs/theory.md "Units and conventions") by
 ``R = Rz(90 deg - phi0) Ry(theta0)``.  For an oblate spheroid p is the (short)
 symmetry axis.  A mesh file is used as given (units a) and rotated the same way
 (its z axis goes to p).
@@ -257,7 +257,7 @@ class Model:
         else:
             lines.append(f"fluid: {self.flow_name}, lambda = {lam:g}: single layer + double layer "
                          "(GMRES, warm-started)")
-        # costs from DESIGN.md section 2 on this 2-core machine: dense Stokeslet sum
+        # costs from docs/theory.md "Numerics" on this 2-core machine: dense Stokeslet sum
         # ~0.06 ms at 162 nodes, scaling as N^2; membrane forces ~0.05 ms at 162, as N.
         stokes_ms = 0.06 * (n / 162.0) ** 2
         if lam != 1.0:

@@ -3,7 +3,7 @@
 backend are never touched).
 
 Units: time in 1/gammadot, angles in degrees, stresses in mu gammadot per volume
-fraction (paper Eq. 9).  Conventions as in DESIGN.md section 1 (theta from the vorticity
+fraction (paper Eq. 9).  Conventions as in docs/theory.md "Units and conventions" (theta from the vorticity
 axis z, in [0, 90]; phi from y towards x).
 
 Per-run plots (:func:`plot_run`): theta(t) with its running average theta_bar(t), phi(t),

@@ -4,7 +4,7 @@ Nothing here knows about scenes, files or time stepping; every function takes th
 current node positions ``points`` (N, 3) and outward CCW ``triangles`` (M, 3)
 (see :mod:`capsule_fem.mesh.surface`) and plain numpy arrays.
 
-Conventions (DESIGN.md section 1)
+Conventions (docs/theory.md "Units and conventions")
 ---------------------------------
 * Undisturbed simple shear ``u_inf = (y, 0, 0)``: x flow, y gradient, z vorticity.
 * Long axis ``p = (sin th sin ph, sin th cos ph, cos th)``: ``theta`` is the polar angle

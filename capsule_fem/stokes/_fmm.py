@@ -1,5 +1,5 @@
 """Optional fast multipole point sums (Flatiron FMM3D through ``fmm3dpy``), in this package's
-kernel normalisation (DESIGN.md section 1, capsule_fem.stokes.greens).  Plain arrays in, arrays out:
+kernel normalisation (docs/theory.md "Units and conventions", capsule_fem.stokes.greens).  Plain arrays in, arrays out:
 no meshes, no quadrature.
 
 fmm3dpy's ``stfmm3d`` (checked numerically against capsule_fem.stokes.greens, tests/test_fmm.py) sums,

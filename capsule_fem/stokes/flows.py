@@ -59,7 +59,7 @@ class LinearFlow:
 
 
 class SimpleShear(LinearFlow):
-    """u_inf = shear_rate * (y, 0, 0): x flow, y gradient, z vorticity (DESIGN.md section 1)."""
+    """u_inf = shear_rate * (y, 0, 0): x flow, y gradient, z vorticity (docs/theory.md "Units and conventions")."""
 
     def __init__(self, shear_rate: float = 1.0):
         self.shear_rate = float(shear_rate)

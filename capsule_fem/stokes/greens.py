@@ -1,6 +1,6 @@
 """Free-space Stokes kernels (no meshes here).
 
-Normalisation (DESIGN.md section 1): with r = x - x0 (source minus target), r = |r|,
+Normalisation (docs/theory.md "Units and conventions"): with r = x - x0 (source minus target), r = |r|,
 
     G_ij(r)  = delta_ij / r + r_i r_j / r^3          (Stokeslet; velocity = G . F / (8 pi mu))
     T_ijk(r) = -6 r_i r_j r_k / r^5                  (stresslet)

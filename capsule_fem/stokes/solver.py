@@ -4,7 +4,7 @@ Units: lengths a, velocities a*gammadot, force densities mu*gammadot with mu = 1
 viscosity); the caller passes the membrane load f_m (force the membrane puts on the fluid per
 unit area, already divided by Ca) at the nodes.
 
-Equations (DESIGN.md section 1, Pozrikidis 1992), S[f] = Int G . f dS, D[q] = (1/4pi) PV Int q.T.n dS:
+Equations (docs/theory.md "Units and conventions", Pozrikidis 1992), S[f] = Int G . f dS, D[q] = (1/4pi) PV Int q.T.n dS:
 
 * lambda = 1:   u = u_inf + S[f_m] / (8 pi)
 * lambda != 1:  u - kappa D[u] = 2/(1+lambda) u_inf + S[f_m] / (4 pi (1+lambda)),
