@@ -1,4 +1,4 @@
-"""Probe behind AB2's oscillation guard (docs/stability.md, section 1).
+"""Probe behind AB2's oscillation guard (docs/reports/stability.md, section 1).
 
 Steps a scene with the bare loop (AB2 + Model.state_velocity + adaptive_dt, no event
 landing, no guards) for 700 steps and prints, over the steps, the largest and the median

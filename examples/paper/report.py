@@ -2,14 +2,14 @@
 """Collect the paper-case runs into the reproduction report's table and pictures.
 
     python examples/paper/report.py [--runs-root runs/paper] [--out docs]
-        [--update-doc docs/reproduction.md]
+        [--update-doc docs/reports/reproduction.md]
 
 Reads every run directory under RUNS_ROOT that ``run_set.py`` made (analysis.json,
 diagnostics.h5, run_set_log.json), and writes
 
     OUT/data/reproduction_table.csv     one row per case (ours beside the paper's)
     OUT/data/reproduction_table.md      the same as a markdown table (pasted into
-                                        docs/reproduction.md)
+                                        docs/reports/reproduction.md)
     OUT/images/repro_<SET>_Ca<Ca>.png   theta_bar(t) of every alpha of one Ca (the
                                         paper's Figs. 2, 6, 7, 8 layout)
     OUT/images/repro_C_bifurcation.png  theta_bar_eq against Ca for set C (Fig. 11a)
@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -188,11 +189,12 @@ TABLE_MARKS = ("<!-- table: examples/paper/report.py -->", "<!-- end table -->")
 PICTURE_MARKS = ("<!-- pictures -->", "<!-- end pictures -->")
 
 
-def update_doc(doc: Path, table_md: str, images) -> None:
+def update_doc(doc: Path, table_md: str, images, image_dir: str = "images") -> None:
     """Replace what lies between the table and the picture markers of ``doc`` (see
-    docs/reproduction.md) by the new table and one image link per repro_*.png."""
+    docs/reports/reproduction.md) by the new table and one image link per repro_*.png;
+    ``image_dir`` is the images' folder as a link from ``doc`` (``../images`` there)."""
     text = doc.read_text()
-    pics = "\n".join(f"![{p.stem[len('repro_'):]}](images/{p.name})" for p in sorted(images))
+    pics = "\n".join(f"![{p.stem[len('repro_'):]}]({image_dir}/{p.name})" for p in sorted(images))
     for (start, end), body in ((TABLE_MARKS, table_md.rstrip()), (PICTURE_MARKS, pics)):
         i = text.index(start) + len(start)
         j = text.index(end, i)
@@ -207,7 +209,7 @@ def main(argv=None) -> int:
     p.add_argument("--no-pictures", action="store_true")
     p.add_argument("--update-doc", default=None, metavar="MD",
                    help="also put the table and the picture links into MD between its markers "
-                        "(docs/reproduction.md)")
+                        "(docs/reports/reproduction.md)")
     o = p.parse_args(argv)
     root, out = Path(o.runs_root), Path(o.out)
     rows = [r for d in sorted(root.iterdir()) if d.is_dir() and (r := case_row(d))] if root.is_dir() else []
@@ -231,7 +233,9 @@ def main(argv=None) -> int:
         for path in pictures(root, rows, out / "images"):
             print("wrote", path)
     if o.update_doc:
-        update_doc(Path(o.update_doc), md, (out / "images").glob("repro_*.png"))
+        doc = Path(o.update_doc)
+        image_dir = Path(os.path.relpath((out / "images").resolve(), doc.resolve().parent)).as_posix()
+        update_doc(doc, md, (out / "images").glob("repro_*.png"), image_dir)
         print("updated", o.update_doc)
     return 0
 
