@@ -13,8 +13,8 @@ from capsule_fem.mesh.shapes import icosphere, spheroid, spheroid_semi_axes
 from capsule_fem.membrane.laws import Skalak
 from capsule_fem.membrane.membrane import Membrane
 
-from _rigid import rigid_fit
-from _fd import minus_energy_gradient
+from helpers.rigid import rigid_fit
+from helpers.finite_differences import minus_energy_gradient
 
 LEVELS = (2, 3, 4)
 

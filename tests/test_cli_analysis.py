@@ -11,7 +11,7 @@ import pytest
 from capsule_fem.cli.analyze import add_analyze_parser
 from capsule_fem.rundir.diagnostics import DiagnosticsFile
 
-from _orbit_series import angles_of, jeffery_axis, jeffery_period, rigid_markers
+from helpers.orbit_series import angles_of, jeffery_axis, jeffery_period, rigid_markers
 
 R, H, T_END = 2.0, 0.1, 250.0
 ETA, N1, N2, AMP = 2.0, 1.5, 0.0, 0.5

@@ -10,7 +10,7 @@ import pytest
 from capsule_fem.cli import pictures as cli_pictures
 from capsule_fem.pictures import render
 
-from _synthetic_run import make_run
+from helpers.synthetic_run import make_run
 
 TIMES = (0.0, 1.0, 2.0, 3.0, 4.0)
 SIZE = "160x128"

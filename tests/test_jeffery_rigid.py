@@ -16,7 +16,7 @@ import pytest
 from capsule_fem.mesh.shapes import spheroid
 from capsule_fem.stokes.solver import StokesSolver
 
-from _rigid import rigid_fit
+from helpers.rigid import rigid_fit
 
 R = 2.0
 LAMBDA = 1.0e3

@@ -15,7 +15,7 @@ from capsule_fem.mesh.surface import surface_area
 from capsule_fem.membrane.laws import NeoHookean, Skalak, Tension
 from capsule_fem.membrane.membrane import Membrane
 
-from _fd import minus_energy_gradient
+from helpers.finite_differences import minus_energy_gradient
 
 LAWS = [Skalak(1.0), Skalak(10.0), NeoHookean(), Tension(1.7)]
 ELASTIC = LAWS[:3]

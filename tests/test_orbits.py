@@ -1,6 +1,6 @@
 """Orbit analysis (capsule_fem.post.orbits) on synthetic series with known answers.
 
-Jeffery orbits (Jeffery 1922; closed form derived in tests/_orbit_series.py) give the
+Jeffery orbits (Jeffery 1922; closed form derived in tests/helpers/orbit_series.py) give the
 period exactly: T = 2 pi (r + 1/r) (docs/theory.md "Reference values").  Mode tests use series built
 to be unambiguous examples of each mode as the paper (Section III) describes it.
 """
@@ -10,8 +10,8 @@ from scipy.integrate import solve_ivp
 
 from capsule_fem.post import orbits as ob
 
-from _orbit_series import (angles_of, in_plane_axis, jeffery_axis, jeffery_period, rigid_markers,
-                           rolling_markers, tank_treading_markers, tilted_axis)
+from helpers.orbit_series import (angles_of, in_plane_axis, jeffery_axis, jeffery_period, rigid_markers,
+                                  rolling_markers, tank_treading_markers, tilted_axis)
 
 H = 0.05            # sampling interval, the runner's default diagnostics_every
 T_END = 300.0

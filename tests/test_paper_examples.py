@@ -1,24 +1,20 @@
 """examples/paper/: one valid scene per case of issue 5 item 4, and run_set.py's selection.
 No simulation runs here (the cases take hours); the scenes are validated by the scene
 loader and checked against the case list of the issue."""
-import importlib.util
 import itertools
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from capsule_fem.model.scene import load_scene
 
-PAPER = Path(__file__).resolve().parents[1] / "examples" / "paper"
+from helpers.examples import PAPER, load_example_module
+from helpers.synthetic_run import make_run
 
 
 def _run_set():
-    spec = importlib.util.spec_from_file_location("run_set", PAPER / "run_set.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_example_module(PAPER / "run_set.py")
 
 
 # issue 5 item 4: (kB, lambda, Ca values, alpha values); starred cases at level 3 too
@@ -83,10 +79,7 @@ def test_run_set_table_merges_by_case(tmp_path):
 def test_compare_levels_windowed_theta_bar(tmp_path):
     # theta(t) = t on a 0.05 grid: the mean over (T - 50, T] is T - 24.975 (arithmetic
     # series, exact in float64 to ~1e-12); fine - coarse of theta = t + 1 vs t is +1
-    from _synthetic_run import make_run
-    spec = importlib.util.spec_from_file_location("compare_levels", PAPER / "compare_levels.py")
-    cl = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(cl)
+    cl = load_example_module(PAPER / "compare_levels.py")
     grid = np.round(np.arange(0, 120.0001, 0.05), 10)
     coarse = make_run(tmp_path / "coarse", times=(0.0,), diag_times=grid, theta=lambda t: t)
     fine = make_run(tmp_path / "fine", times=(0.0,), diag_times=grid[grid <= 100.0 + 1e-9],
@@ -103,9 +96,7 @@ def test_compare_levels_windowed_theta_bar(tmp_path):
 
 
 def test_report_update_doc_replaces_only_between_markers(tmp_path):
-    spec = importlib.util.spec_from_file_location("report", PAPER / "report.py")
-    rp = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(rp)
+    rp = load_example_module(PAPER / "report.py")
     doc = tmp_path / "doc.md"
     doc.write_text("intro\n<!-- table: examples/paper/report.py -->\nOLD\n<!-- end table -->\nmiddle\n"
                    "<!-- pictures -->\n![x](images/x.png)\n<!-- end pictures -->\nend\n")
@@ -122,9 +113,7 @@ def test_report_case_wall_takes_the_largest_of_log_and_run_counters(tmp_path):
     # but counted by the run itself (summary.json wall_s, cumulative over resumes), and a
     # run continued by hand is only in the counter, and a segment killed after a checkpoint
     # has its newest counter only in checkpoint.npz; the report must not under-state the cost.
-    spec = importlib.util.spec_from_file_location("report", PAPER / "report.py")
-    rp = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(rp)
+    rp = load_example_module(PAPER / "report.py")
     run = tmp_path / "case"
     run.mkdir()
     assert rp.case_wall_s(run) != rp.case_wall_s(run)          # nothing recorded: nan

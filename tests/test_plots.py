@@ -9,7 +9,7 @@ import pytest
 
 from capsule_fem.pictures import plots
 
-from _synthetic_run import make_run
+from helpers.synthetic_run import make_run
 
 DIAG_T = np.round(np.arange(0.0, 100.0 + 1e-9, 0.1), 10)
 

@@ -8,7 +8,7 @@ import pytest
 
 from capsule_fem.pictures import render, sequence as sq
 
-from _synthetic_run import A1, make_run, tip
+from helpers.synthetic_run import A1, make_run, tip
 
 TIMES = (0.0, 1.0, 2.0, 3.0)
 W, H = 200, 160       # tile size (pixels)

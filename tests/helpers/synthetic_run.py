@@ -1,7 +1,7 @@
 """A small synthetic run directory for the picture tests: a rigid AR = 2 prolate
 spheroid (equal-volume, a = 1) whose long axis lies in the shear plane and turns at the
 rigid-sphere rate 1/2 about -z (docs/theory.md "Reference values"), written with the project's own
-writers (io.DiagnosticsFile, io.VTKSeries) in the layout the runner uses."""
+writers (rundir.diagnostics.DiagnosticsFile, rundir.vtk.VTKSeries) in the layout the runner uses."""
 from pathlib import Path
 
 import numpy as np
