@@ -389,7 +389,7 @@ def test_a_non_finite_diagnostics_record_is_an_instability_not_an_output():
     import numpy as np
 
     from capsule_fem.stepping.guards import InstabilityError
-    from capsule_fem.run.runner import _check_record_finite
+    from capsule_fem.run.observers import check_record_finite as _check_record_finite
 
     good = {"t": 1.0, "theta_deg": float("nan"), "phi_deg": float("nan"), "volume": 4.18,
             "particle_stress": np.eye(3)}

@@ -1,50 +1,16 @@
 """Scene files: a TOML description of one simulation, validated into typed objects.
 
-A scene has five sections; every key has a default, so an empty file is a valid
-scene (the paper's AR = 2 prolate capsule, kB = 0.02, lambda = 1, Ca = 0.2).
+A scene has five sections, ``[capsule]``, ``[membrane]``, ``[flow]``, ``[time]`` and
+``[output]``; every key has a default, so an empty file is a valid scene (the paper's
+AR = 2 prolate capsule, kB = 0.02, lambda = 1, Ca = 0.2).  Each key is documented once,
+by the ``description`` (meaning and units) and ``json_schema_extra["allowed"]`` (the
+values accepted) of its field below; docs/guide/scene-keys.md is the table generated
+from them by scripts/scene_keys.py (tests/test_docs.py checks it is up to date).
 Unknown keys, wrong types and out-of-range values raise :class:`SceneError`,
 whose message names the key (``section.key``) and what is allowed.  Nothing is
 written to disk while loading, so bad input stops a run before any output.
 
-The documented contract (issue 4) and the extras (marked +)::
-
-    [capsule]
-    shape = "prolate"            # "sphere" | "prolate" | "oblate" | path to a mesh file
-    aspect_ratio = 2.0           # major / minor semi-axis, >= 1 (ignored for "sphere" and mesh files)
-    mesh_level = 2               # icosahedral level 0..5: 2 -> 162 nodes, 3 -> 642, 4 -> 2562
-    orientation_deg = [90.0, 5.0]  # [phi0, theta0] of the symmetry axis (Jeffery angles)
-    mesh_regularization = 1.0    # + drop only: rate (units of gammadot) of the tangential
-                                 #   mesh-smoothing velocity; 0 moves nodes with u.n only
-    [membrane]
-    law = "skalak"               # "skalak" | "neo-hookean" | "tension"
-    skalak_C = 10.0              # > 0
-    bending_modulus = 0.02       # kB = K_B / (a^2 G) >= 0; 0 switches bending off
-    spontaneous_curvature = "rest"  # "rest" or a number (c0 a)
-    bending_force = "balanced"   # + "balanced" | "pointwise" | "variational" (see bending.py)
-    [flow]
-    kind = "simple-shear"        # "simple-shear" | "planar-extension"
-    capillary_number = 0.2       # Ca = mu gammadot a / G (sigma for a drop), > 0
-    viscosity_ratio = 1.0        # lambda > 0
-    [time]
-    t_end = 200.0                # > 0, in units of 1/gammadot
-    dt_factor = 0.02             # dt = dt_factor Ca l_min, > 0
-    scheme = "ab2"               # "ab2" | "rk2"
-    bending_dt_factor = 0.2      # + dt <= bending_dt_factor Ca l_min^3 / kB (see dynamics.py)
-    max_dt = 0.0                 # + upper bound on dt; 0 = none
-    volume_correction = false    # + remove the spurious volume flux from the node velocity
-                                 #   (kinematics.remove_volume_flux); the drift is always reported
-    max_volume_change = 0.1      # + stop when |V/V0 - 1| exceeds this
-    max_area_change = 2.0        # + stop when |A/A0 - 1| exceeds this
-    max_energy = 100.0           # + stop when membrane energy / A0 exceeds this (G units)
-    [output]
-    dir = "runs/example"         # relative paths are taken from the current directory
-    diagnostics_every = 0.05     # > 0
-    vtk_every = 1.0              # >= 0; 0 writes no VTK series
-    checkpoint_every = 10.0      # >= 0; 0 writes a checkpoint only at the end
-    average_window = 50.0        # + time window (last T units) of the summary averages
-    log_every_s = 30.0           # + wall seconds between log lines when stdout is not a TTY
-
-Accuracy presets (issue 8, item 3; optional top-level key, before the first section)::
+Accuracy presets (an optional top-level key, before the first section)::
 
     accuracy = "paper"           # "draft" | "paper" | "converged"; absent = the defaults above
 
@@ -52,10 +18,10 @@ A preset only changes the defaults of the keys it names (ACCURACY_PRESETS); a ke
 given explicitly in the file (or by ``--set``) wins over the preset.  The resolved
 scene written by :func:`scene_to_toml` keeps the preset's name and the resolved
 values, so a resumed run reproduces it.  The values come from the speed-accuracy map
-of docs/performance.md, section 5 (benchmarks/accuracy.py):
+of docs/reports/performance.md, section 5 (benchmarks/accuracy.py):
 
     draft      mesh_level 2, dt_factor 0.05  (a factor 2.3 below the level-2 stability
-                                              limit 0.113-0.135 of docs/stability.md; its time
+                                              limit 0.113-0.135 of docs/reports/stability.md; its time
                                               error is < 1 % of the level-2 spatial error)
     paper      mesh_level 2, dt_factor 0.02  (the paper's resolution: today's defaults)
     converged  mesh_level 3, dt_factor 0.02
@@ -64,7 +30,7 @@ A mesh file named in ``capsule.shape`` is resolved relative to the scene file's
 directory and checked with :func:`capsule_fem.mesh.files.load_mesh` during
 validation; the resolved scene stores its absolute path.
 
-Upper bounds (issue 9, bad input): values far outside anything the model can run
+Upper bounds (bad input): values far outside anything the model can run
 are refused rather than left to fail hours later -- aspect_ratio <= 20,
 capillary_number <= 1e3, viscosity_ratio <= 1e4, skalak_C <= 1e4,
 bending_modulus <= 1e3, |spontaneous_curvature| <= 1e3, mesh_regularization <= 1e3,
@@ -99,7 +65,7 @@ else:  # pragma: no cover
 __all__ = ["SceneError", "Scene", "CapsuleSection", "MembraneSection", "FlowSection",
            "TimeSection", "OutputSection", "load_scene", "parse_scene", "scene_to_toml",
            "scene_to_dict", "scene_from_toml", "apply_overrides", "SHAPES", "LAWS", "FLOWS", "SCHEMES",
-           "ACCURACY_PRESETS"]
+           "ACCURACY_PRESETS", "RESUMABLE_CHANGES", "scene_differences"]
 
 SHAPES = ("sphere", "prolate", "oblate")
 LAWS = ("skalak", "neo-hookean", "tension")
@@ -107,7 +73,7 @@ FLOWS = ("simple-shear", "planar-extension")
 SCHEMES = ("ab2", "rk2")
 
 # accuracy = "..." (top-level key): the defaults each preset sets, {section: {key: value}};
-# chosen from the measured speed-accuracy map (docs/performance.md, section 5)
+# chosen from the measured speed-accuracy map (docs/reports/performance.md, section 5)
 ACCURACY_PRESETS = {
     "draft": {"capsule": {"mesh_level": 2}, "time": {"dt_factor": 0.05}},
     "paper": {"capsule": {"mesh_level": 2}, "time": {"dt_factor": 0.02}},
@@ -165,12 +131,36 @@ MAX_RECORDS = {"diagnostics_every": 1e7, "vtk_every": 1e5, "checkpoint_every": 1
 
 
 class CapsuleSection(_Section):
-    shape: str = Field("prolate", description='"sphere" | "prolate" | "oblate" | path to a mesh file')
-    aspect_ratio: float = Field(2.0, description="a finite number in [1, 20]")
-    mesh_level: int = Field(2, description="an integer 0..5")
-    orientation_deg: list[float] = Field([90.0, 5.0],
-                                         description="[phi0, theta0] in degrees, each in [-360, 360]")
-    mesh_regularization: float = Field(1.0, description="a finite number in [0, 1e3]")
+    shape: str = Field(
+        "prolate",
+        description="Rest shape: a sphere, a prolate or an oblate spheroid (see aspect_ratio), or the "
+                    "path of a closed, consistently oriented triangle surface in any format meshio "
+                    "reads (relative to the scene file's folder; checked when the scene is loaded). "
+                    "Spheroids have the volume of the unit sphere (a = 1).",
+        json_schema_extra={"allowed": '"sphere" | "prolate" | "oblate" | path to a mesh file'})
+    aspect_ratio: float = Field(
+        2.0,
+        description="AR = a1 / a2, the major over the minor semi-axis of the spheroid "
+                    "(dimensionless); ignored for \"sphere\" and mesh files.",
+        json_schema_extra={"allowed": "a finite number in [1, 20]"})
+    mesh_level: int = Field(
+        2,
+        description="Times the icosahedron is subdivided: 2 gives 162 nodes and 320 triangles (the "
+                    "paper's mesh), 3 gives 642 nodes, 4 gives 2562; ignored for mesh files.",
+        json_schema_extra={"allowed": "an integer 0..5"})
+    orientation_deg: list[float] = Field(
+        [90.0, 5.0],
+        description="Initial direction [phi0, theta0] of the long (symmetry) axis, in degrees: "
+                    "theta0 from the vorticity axis z, phi0 from y towards x (Jeffery's angles). "
+                    "[90, alpha] puts the axis in the flow-vorticity plane at alpha from the "
+                    "vorticity axis.",
+        json_schema_extra={"allowed": "[phi0, theta0] in degrees, each in [-360, 360]"})
+    mesh_regularization: float = Field(
+        1.0,
+        description="Drops (law = \"tension\") only: rate, in units of the shear rate, of the "
+                    "tangential velocity that keeps the mesh regular; 0 moves the nodes with the "
+                    "normal velocity alone.",
+        json_schema_extra={"allowed": "a finite number in [0, 1e3]"})
 
     @field_validator("shape")
     @classmethod
@@ -225,15 +215,34 @@ class CapsuleSection(_Section):
 
 
 class MembraneSection(_Section):
-    law: Literal["skalak", "neo-hookean", "tension"] = "skalak"
-    skalak_C: float = Field(10.0, description="a finite number in (0, 1e4]")
-    bending_modulus: float = Field(0.02, description="a finite number in [0, 1e3]")
+    law: Literal["skalak", "neo-hookean", "tension"] = Field(
+        "skalak",
+        description="In-plane law of the membrane: Skalak (shear and area resistance, area "
+                    "modulus G (1 + 2C)), neo-Hookean (area modulus 3G) or a constant isotropic "
+                    "tension (a drop: no shear resistance, Ca built on the tension).")
+    skalak_C: float = Field(
+        10.0,
+        description="Skalak's area-dilatation parameter C (dimensionless): the area modulus is "
+                    "K = G (1 + 2C); used by the Skalak law only.",
+        json_schema_extra={"allowed": "a finite number in (0, 1e4]"})
+    bending_modulus: float = Field(
+        0.02,
+        description="Helfrich bending modulus kB = K_B / (a^2 G) (dimensionless); 0 switches "
+                    "bending off.",
+        json_schema_extra={"allowed": "a finite number in [0, 1e3]"})
     spontaneous_curvature: Union[Literal["rest"], float] = Field(
-        "rest", description='"rest" or a number in [-1e3, 1e3]')
-    # + the discrete bending load (capsule_fem.membrane.bending.Helfrich): "balanced" = the paper's
-    # pointwise load minus its spurious net force and torque (default), "pointwise" = raw,
-    # "variational" = exact gradient of the discrete energy (docs/reproduction.md)
-    bending_force: Literal["balanced", "pointwise", "variational"] = "balanced"
+        "rest",
+        description="Spontaneous curvature c0 = -2 H0, in units of 1/a: \"rest\" gives every "
+                    "material point the curvature of the rest shape (which is then free of "
+                    "bending load); a number sets one c0 everywhere (0: a flat spontaneous shape).",
+        json_schema_extra={"allowed": '"rest" or a number in [-1e3, 1e3]'})
+    # the discrete bending load of capsule_fem.membrane.bending.Helfrich; why "balanced" is
+    # the default: docs/reports/reproduction.md
+    bending_force: Literal["balanced", "pointwise", "variational"] = Field(
+        "balanced",
+        description="Discrete bending load: \"balanced\", the pointwise Laplace-Beltrami load "
+                    "with its spurious net force and torque removed; \"pointwise\", that load as "
+                    "it is; \"variational\", the exact gradient of the discrete bending energy.")
 
     @field_validator("skalak_C")
     @classmethod
@@ -256,9 +265,20 @@ class MembraneSection(_Section):
 
 
 class FlowSection(_Section):
-    kind: Literal["simple-shear", "planar-extension"] = "simple-shear"
-    capillary_number: float = Field(0.2, description="a finite number in (0, 1e3]")
-    viscosity_ratio: float = Field(1.0, description="a finite number in (0, 1e4]")
+    kind: Literal["simple-shear", "planar-extension"] = Field(
+        "simple-shear",
+        description="Undisturbed flow, in units of its rate: simple shear u = (y, 0, 0) (x flow, "
+                    "y gradient, z vorticity) or planar extension u = (x, -y, 0).")
+    capillary_number: float = Field(
+        0.2,
+        description="Capillary number Ca = mu gammadot a / G, viscous over elastic stress "
+                    "(for a drop, mu gammadot a / sigma with sigma the tension).",
+        json_schema_extra={"allowed": "a finite number in (0, 1e3]"})
+    viscosity_ratio: float = Field(
+        1.0,
+        description="Viscosity ratio lambda of the inner to the outer fluid; 1 needs the single "
+                    "layer only, any other value adds the double layer (solved by GMRES).",
+        json_schema_extra={"allowed": "a finite number in (0, 1e4]"})
 
     @field_validator("capillary_number", "viscosity_ratio")
     @classmethod
@@ -267,15 +287,47 @@ class FlowSection(_Section):
 
 
 class TimeSection(_Section):
-    t_end: float = Field(200.0, description="a finite number in (0, 1e6]")
-    dt_factor: float = Field(0.02, description="a finite number in (0, 1e3]")
-    scheme: Literal["ab2", "rk2"] = "ab2"
-    bending_dt_factor: float = Field(0.2, description="a finite number in (0, 1e3]")
-    max_dt: float = Field(0.0, description="a finite number >= 0 (0 = no cap)")
-    volume_correction: bool = False
-    max_volume_change: float = Field(0.1, description="a finite number > 0")
-    max_area_change: float = Field(2.0, description="a finite number > 0")
-    max_energy: float = Field(100.0, description="a finite number > 0")
+    t_end: float = Field(
+        200.0,
+        description="Simulated time at which the run ends, in units of 1/gammadot (strain units).",
+        json_schema_extra={"allowed": "a finite number in (0, 1e6]"})
+    dt_factor: float = Field(
+        0.02,
+        description="Time step factor: dt = dt_factor Ca l_min, with l_min the shortest edge "
+                    "of the current mesh (in units of a); 0.02 is the paper's value.",
+        json_schema_extra={"allowed": "a finite number in (0, 1e3]"})
+    scheme: Literal["ab2", "rk2"] = Field(
+        "ab2",
+        description="Time integrator: \"ab2\", variable-step second-order Adams-Bashforth (one "
+                    "velocity evaluation per step); \"rk2\", Heun's method (two).")
+    bending_dt_factor: float = Field(
+        0.2,
+        description="Cap from the bending stiffness: dt <= bending_dt_factor Ca l_min^3 / kB "
+                    "(no cap when kB = 0).",
+        json_schema_extra={"allowed": "a finite number in (0, 1e3]"})
+    max_dt: float = Field(
+        0.0,
+        description="Largest time step, in units of 1/gammadot; 0 sets no cap.",
+        json_schema_extra={"allowed": "a finite number >= 0 (0 = no cap)"})
+    volume_correction: bool = Field(
+        False,
+        description="Remove the spurious volume flux from the node velocity at every "
+                    "evaluation; the volume drift rate is recorded either way.")
+    max_volume_change: float = Field(
+        0.1,
+        description="Guard: the run stops with an instability error when |V / V0 - 1| exceeds "
+                    "this fraction.",
+        json_schema_extra={"allowed": "a finite number > 0"})
+    max_area_change: float = Field(
+        2.0,
+        description="Guard: the run stops with an instability error when |A / A0 - 1| exceeds "
+                    "this fraction.",
+        json_schema_extra={"allowed": "a finite number > 0"})
+    max_energy: float = Field(
+        100.0,
+        description="Guard: the run stops with an instability error when the membrane energy "
+                    "per unit rest area exceeds this, in units of G.",
+        json_schema_extra={"allowed": "a finite number > 0"})
 
     @field_validator("t_end", "dt_factor", "bending_dt_factor", "max_volume_change",
                      "max_area_change", "max_energy")
@@ -290,12 +342,35 @@ class TimeSection(_Section):
 
 
 class OutputSection(_Section):
-    dir: str = Field("runs/example", description="a non-empty directory path (string)")
-    diagnostics_every: float = Field(0.05, description="a finite number > 0")
-    vtk_every: float = Field(1.0, description="a finite number >= 0 (0 = no VTK)")
-    checkpoint_every: float = Field(10.0, description="a finite number >= 0 (0 = only at the end)")
-    average_window: float = Field(50.0, description="a finite number > 0")
-    log_every_s: float = Field(30.0, description="a finite number > 0")
+    dir: str = Field(
+        "runs/example",
+        description="Run directory, relative to the current directory; capsule-fem run --out "
+                    "overrides it.",
+        json_schema_extra={"allowed": "a non-empty directory path (string)"})
+    diagnostics_every: float = Field(
+        0.05,
+        description="Simulated time between two records of diagnostics.h5, in units of 1/gammadot.",
+        json_schema_extra={"allowed": "a finite number > 0"})
+    vtk_every: float = Field(
+        1.0,
+        description="Simulated time between two VTK frames, in units of 1/gammadot; 0 writes "
+                    "no VTK series.",
+        json_schema_extra={"allowed": "a finite number >= 0 (0 = no VTK)"})
+    checkpoint_every: float = Field(
+        10.0,
+        description="Simulated time between two checkpoints, in units of 1/gammadot; 0 writes "
+                    "one only at the end.",
+        json_schema_extra={"allowed": "a finite number >= 0 (0 = only at the end)"})
+    average_window: float = Field(
+        50.0,
+        description="Length of the trailing time window of the averages in summary.json, in "
+                    "units of 1/gammadot (the paper's t_avg = 50).",
+        json_schema_extra={"allowed": "a finite number > 0"})
+    log_every_s: float = Field(
+        30.0,
+        description="Wall-clock seconds between two progress lines when the output is not a "
+                    "terminal.",
+        json_schema_extra={"allowed": "a finite number > 0"})
 
     @field_validator("diagnostics_every", "average_window", "log_every_s")
     @classmethod
@@ -348,8 +423,9 @@ def _allowed(section: str, key: str) -> str:
     if cls is None or key not in cls.model_fields:
         return ""
     f = cls.model_fields[key]
-    if f.description:
-        return f.description
+    extra = f.json_schema_extra if isinstance(f.json_schema_extra, dict) else {}
+    if extra.get("allowed"):
+        return extra["allowed"]
     ann = f.annotation
     args = getattr(ann, "__args__", None)
     if args and all(isinstance(a, str) for a in args):
@@ -531,3 +607,22 @@ def scene_from_toml(text: str, source: str = "scene") -> Scene:
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"{source}: not valid TOML ({exc})") from None
     return parse_scene(data, source=source)
+
+
+# keys that may differ between a checkpoint's scene and the scene given to --resume
+RESUMABLE_CHANGES = {("time", "t_end")} | {("output", k) for k in
+                                           ("dir", "vtk_every", "log_every_s", "average_window")}
+
+
+def scene_differences(a: Scene, b: Scene) -> list[str]:
+    """The keys (other than RESUMABLE_CHANGES) in which scene ``a`` differs from ``b``,
+    each as "section.key (checkpoint: B, now: A)"."""
+    da, db = scene_to_dict(a), scene_to_dict(b)
+    out = []
+    for sec in da:
+        for key in da[sec]:
+            if (sec, key) in RESUMABLE_CHANGES:
+                continue
+            if da[sec][key] != db.get(sec, {}).get(key):
+                out.append(f"{sec}.{key} (checkpoint: {db.get(sec, {}).get(key)!r}, now: {da[sec][key]!r})")
+    return out

@@ -42,9 +42,7 @@ unknown columns are ignored, an empty cell is "missing")::
 from __future__ import annotations
 
 import csv
-import json
 import math
-import sys
 import warnings
 from pathlib import Path
 
@@ -54,11 +52,8 @@ from capsule_fem.post.shape import (
     intrinsic_viscosity_and_normal_stresses,
     running_average,
 )
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from capsule_fem.rundir.names import DIAGNOSTICS
+from capsule_fem.rundir.parameters import read_parameters
 
 __all__ = ["TABLE_COLUMNS", "load_run", "plot_run", "plot_theta_bar", "table_from_runs",
            "read_table", "write_table", "normalize_table", "bifurcation_data",
@@ -85,12 +80,8 @@ _REQUIRED = ("capillary_number", "theta_bar_eq")
 # runs
 # ----------------------------------------------------------------------------
 def _run_parameters(run_dir: Path) -> dict:
-    """Ca, lambda, kB, AR and alpha of a run from DIR/scene.toml (else summary.json)."""
-    scene = None
-    if (run_dir / "scene.toml").exists():
-        scene = tomllib.loads((run_dir / "scene.toml").read_text())
-    elif (run_dir / "summary.json").exists():
-        scene = json.loads((run_dir / "summary.json").read_text()).get("parameters")
+    """Ca, lambda, kB, AR and alpha of a run (:func:`capsule_fem.rundir.parameters.read_parameters`)."""
+    scene = read_parameters(run_dir)
     out = {}
     if scene:
         cap, mem, flow = (scene.get(k, {}) for k in ("capsule", "membrane", "flow"))
@@ -117,7 +108,7 @@ def load_run(run_dir) -> dict:
     from capsule_fem.rundir.diagnostics import read_diagnostics
 
     run_dir = Path(run_dir)
-    h5 = run_dir / "diagnostics.h5"
+    h5 = run_dir / DIAGNOSTICS
     if not h5.exists():
         raise FileNotFoundError(f"{h5} not found (not a run directory?)")
     d = read_diagnostics(h5)

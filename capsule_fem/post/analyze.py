@@ -7,12 +7,14 @@ maps them to exit code 2.
 """
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
+
+from capsule_fem.rundir.names import DIAGNOSTICS
+from capsule_fem.rundir.parameters import read_parameters
 
 __all__ = ['REQUIRED', 'AnalyzeError', 'analyze_run']
 
@@ -30,7 +32,7 @@ def _load(run_dir: Path) -> dict:
         raise AnalyzeError(f"{run_dir}: no such directory")
     if not run_dir.is_dir():
         raise AnalyzeError(f"{run_dir}: not a directory")
-    path = run_dir / "diagnostics.h5"
+    path = run_dir / DIAGNOSTICS
     if not path.is_file():
         raise AnalyzeError(f"{path}: not found (is {run_dir} a run directory?)")
     try:
@@ -49,20 +51,7 @@ def _load(run_dir: Path) -> dict:
 
 
 def _parameters(run_dir: Path):
-    s = run_dir / "summary.json"
-    if s.is_file():
-        try:
-            return json.loads(s.read_text()).get("parameters")
-        except (OSError, ValueError):
-            pass
-    sc = run_dir / "scene.toml"
-    if sc.is_file():
-        try:
-            import tomllib
-            return tomllib.loads(sc.read_text())
-        except (OSError, ValueError):
-            pass
-    return None
+    return read_parameters(run_dir)
 
 
 def analyze_run(run_dir, window=50.0, span=None, tol_deg=None) -> dict:

@@ -15,7 +15,8 @@ A checkpoint is a NumPy ``.npz`` archive (no pickles) holding
 moment) sees either the previous complete checkpoint or the new one, never a torn file.
 A write that fails (full disk, I/O error) removes its temporary file and re-raises the
 ``OSError``; the previous checkpoint is untouched.  A run killed during a write leaves
-a stale ``.NAME.tmp-PID`` beside it, which :func:`remove_stale_temporaries` deletes.
+a stale temporary beside it (the scheme of :mod:`capsule_fem.rundir.atomic`), which
+:func:`~capsule_fem.rundir.atomic.remove_stale_temporaries` deletes.
 
 Test hook: when the environment variable ``CAPSULE_FEM_CHECKPOINT_PAUSE_S`` holds a
 number of seconds, :func:`save_checkpoint` sleeps that long between writing the
@@ -30,6 +31,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from .atomic import remove_stale_temporaries, temporary_path
 
 __all__ = ["save_checkpoint", "load_checkpoint", "CheckpointError", "FORMAT_VERSION",
            "remove_stale_temporaries", "PAUSE_ENV"]
@@ -70,7 +73,7 @@ def save_checkpoint(path, *, state, t, dt, step, scene_toml, history=None, event
     for name, a in more.items():
         if a is not None:
             arrays[f"array_{name}"] = np.asarray(a, dtype=np.float64)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp = temporary_path(path)
     try:
         with open(tmp, "wb") as fh:
             np.savez(fh, **arrays)
@@ -100,17 +103,6 @@ def save_checkpoint(path, *, state, t, dt, step, scene_toml, history=None, event
     return path
 
 
-def remove_stale_temporaries(directory) -> list[Path]:
-    """Delete the ``.*.npz.tmp-PID`` files a killed writer left in ``directory``
-    (call only while holding the run directory's lock); returns what was removed."""
-    out = []
-    for p in Path(directory).glob(".*.npz.tmp-*"):
-        try:
-            p.unlink()
-            out.append(p)
-        except OSError:  # pragma: no cover - vanished or unremovable: harmless
-            pass
-    return out
 
 
 def load_checkpoint(path) -> dict:

@@ -24,7 +24,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .atomic import _fsync_replace, _tmp_path
+from .atomic import fsync_replace, temporary_path
 
 __all__ = ["DiagnosticsFile", "read_diagnostics", "DIAGNOSTICS_ATTRS"]
 
@@ -153,7 +153,7 @@ class DiagnosticsFile:
         if self._f is not None:
             self._f.close()
             self._f = None
-        tmp = _tmp_path(self.path)
+        tmp = temporary_path(self.path)
         final = self.path
         self.path = tmp
         try:
@@ -164,7 +164,7 @@ class DiagnosticsFile:
                 self._create({k: (v.shape[1:], v.dtype) for k, v in data.items()}, data, attrs_all)
             self._f.close()
             self._f = None
-            _fsync_replace(tmp, final)
+            fsync_replace(tmp, final)
         finally:
             self.path = final
             if tmp.exists():

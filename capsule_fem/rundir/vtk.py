@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import _fsync_replace, _tmp_path
+from .atomic import fsync_replace, temporary_path
 
 __all__ = ['VTKSeries', 'read_series']
 
@@ -67,7 +67,7 @@ class VTKSeries:
         mesh.field_data["time"] = np.array([float(t)])
         fname = f"{self.name}_{self._next:06d}.vtp"
         path = self.directory / fname
-        tmp = self.directory / f".tmp_{fname}"
+        tmp = temporary_path(path)
         mesh.save(tmp, binary=True)
         os.replace(tmp, path)
         self._entries.append((float(t), fname))
@@ -107,9 +107,9 @@ class VTKSeries:
         for t, f in self._entries:
             ET.SubElement(coll, "DataSet", timestep=_format_time(t), group="", part="0", file=f)
         ET.indent(root)
-        tmp = _tmp_path(self.pvd_path)
+        tmp = temporary_path(self.pvd_path)
         tmp.write_bytes(b'<?xml version="1.0"?>\n' + ET.tostring(root) + b"\n")
-        _fsync_replace(tmp, self.pvd_path)
+        fsync_replace(tmp, self.pvd_path)
 
 
 def _frame_number(fname: str, name: str) -> int:

@@ -31,6 +31,8 @@ import json
 import math
 from pathlib import Path
 
+from capsule_fem.rundir.atomic import atomic_file
+
 from .task import _analyze, read_status, run_finished
 
 __all__ = ["columns", "run_row", "results_rows", "write_results", "plot_rows", "draw_plots",
@@ -174,13 +176,11 @@ def write_results(sweep, rows, out=None) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     cols = columns(sweep)
     path = out / "results.csv"
-    tmp = path.with_name(".results.csv.tmp")
-    with open(tmp, "w", newline="") as fh:
+    with atomic_file(path, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=cols, extrasaction="ignore")
         w.writeheader()
         for r in rows:
             w.writerow({k: _cell(r.get(k)) for k in cols})
-    tmp.replace(path)
     paths = [path]
     try:
         import pyarrow as pa

@@ -47,7 +47,7 @@ Run identity
 ------------
 Each run lives in ``OUT/runs/<id>``, ``id`` = the first 16 hex digits of the SHA-256 of
 its *identity*: the resolved scene without the keys a run may change on resume
-(:data:`capsule_fem.run.runner.RESUMABLE_CHANGES`: ``time.t_end`` and output intervals), a
+(:data:`capsule_fem.model.scene.RESUMABLE_CHANGES`: ``time.t_end`` and output intervals), a
 mesh file replaced by the SHA-256 of its bytes, and for a continuation step the id and
 ``t_end`` of the run it starts from.  So the same physics gets the same directory in
 every sweep, and raising ``time.t_end`` resumes finished runs instead of starting again.
@@ -65,7 +65,14 @@ from typing import Any, Literal, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from capsule_fem.model.scene import Scene, SceneError, parse_scene, scene_to_dict
+from capsule_fem.model.scene import (
+    RESUMABLE_CHANGES,
+    SHAPES,
+    Scene,
+    SceneError,
+    parse_scene,
+    scene_to_dict,
+)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -266,9 +273,6 @@ def _mesh_digest(path: str) -> str:
 
 def run_identity(scene: Scene, origin: Optional[dict] = None) -> dict:
     """The JSON-able identity of a run (see the module docstring)."""
-    from capsule_fem.model.scene import SHAPES
-    from capsule_fem.run.runner import RESUMABLE_CHANGES
-
     d = scene_to_dict(scene)
     for sec, key in RESUMABLE_CHANGES:
         d.get(sec, {}).pop(key, None)
