@@ -23,8 +23,8 @@ def triangle_cross(x, i0, i1, i2):
 
 # ---------------------------------------------------------------------------------------
 # moments of the enclosed solid: sums over the tetrahedra (o, x0, x1, x2) of an outward
-# surface, one compiled pass each (the numpy forms cost ~0.3 ms per call at 162 nodes in
-# the per-record diagnostics, mostly small-array overhead)
+# surface, one compiled pass each (the numpy forms are dominated by small-array overhead
+# in the per-record diagnostics; docs/reports/performance.md)
 # ---------------------------------------------------------------------------------------
 @njit(cache=True)
 def solid_volume_and_first_moment(x, tri, m1):

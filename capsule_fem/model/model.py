@@ -257,8 +257,9 @@ class Model:
         else:
             lines.append(f"fluid: {self.flow_name}, lambda = {lam:g}: single layer + double layer "
                          "(GMRES, warm-started)")
-        # costs from docs/theory.md "Numerics" on this 2-core machine: dense Stokeslet sum
-        # ~0.06 ms at 162 nodes, scaling as N^2; membrane forces ~0.05 ms at 162, as N.
+        # rough costs of one evaluation behind this estimate (their measurements:
+        # docs/reports/performance.md, section 1): the dense Stokeslet sum scales as N^2,
+        # the membrane forces as N.
         stokes_ms = 0.06 * (n / 162.0) ** 2
         if lam != 1.0:
             stokes_ms *= 6.0  # operator assembly + a few GMRES iterations (benchmarks/stokes.py)

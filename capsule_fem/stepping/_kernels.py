@@ -11,8 +11,9 @@ Each is the fused, allocation-light counterpart of a numpy expression used once 
   guard's velocity change v - v_prev and its two maxima (the same arithmetic as the numpy
   expressions, so the result is bitwise the same).
 
-At 162 nodes the numpy versions cost ~0.10 / 0.05 / 0.02 ms per step, mostly call
-overhead of a dozen small array operations (benchmarks/step.py); these run in a few us.
+The numpy versions are dominated by the call overhead of a dozen small array
+operations at the paper's mesh size; what each costs is measured by benchmarks/step.py
+(docs/reports/performance.md).
 Conventions: triangles outward CCW; c_t = (x1 - x0) x (x2 - x0) = 2 A_t n_t.
 """
 from __future__ import annotations

@@ -17,8 +17,8 @@ __all__ = ["LinearFlow", "SimpleShear", "PlanarExtension"]
 
 @njit(cache=True)
 def _apply_gradient(L, x, out):
-    """out_k = L . x_k for points x (N, 3): a compiled loop, ~6x cheaper than einsum at the
-    162-node size where it is called once per time step (and no BLAS threads)."""
+    """out_k = L . x_k for points x (N, 3): a compiled loop in place of einsum, called once
+    per time step (no BLAS threads; its cost: docs/reports/performance.md, section 1)."""
     for k in range(x.shape[0]):
         for i in range(3):
             out[k, i] = L[i, 0] * x[k, 0] + L[i, 1] * x[k, 1] + L[i, 2] * x[k, 2]
