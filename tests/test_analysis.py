@@ -21,6 +21,9 @@ from capsule_fem.mesh.surface import (enclosed_volume,
 from capsule_fem.mesh.shapes import icosphere
 from capsule_fem.model.markers import marker_nodes
 
+from helpers.convergence import assert_order
+from helpers.finite_differences import central_difference
+
 LEVELS = (2, 3, 4)
 _MESHES = {}
 
@@ -51,11 +54,6 @@ def rotation_taking_z_to(p, spin_deg=0.0):
 def ellipsoid(level, semi_axes, rotation=np.eye(3), shift=np.zeros(3)):
     m = sphere(level)
     return (m.points * semi_axes) @ rotation.T + shift, m.triangles
-
-
-def eoc(h, err):
-    """Observed order: slope of log(err) against log(h)."""
-    return np.polyfit(np.log(h), np.log(err), 1)[0]
 
 
 def mesh_size(level):
@@ -158,8 +156,8 @@ def test_equivalent_semi_axes_converge_at_second_order():
     for lev in LEVELS:
         got, _ = an.equivalent_ellipsoid(*ellipsoid(lev, s))
         err.append(np.abs(got - s[::-1]).max())
-    # inscribed polyhedron of a smooth surface: volume/moment defects are O(h^2)
-    assert eoc([mesh_size(lv) for lv in LEVELS], err) == pytest.approx(2.0, abs=0.2)
+    assert_order([mesh_size(lv) for lv in LEVELS], err, 2.0, 0.2,
+                 "inscribed polyhedron of a smooth surface: volume/moment defects are O(h^2)")
     assert err[-1] < 2e-3
 
 
@@ -170,14 +168,14 @@ E_SHEAR = np.array([[0.0, 0.5, 0.0], [0.5, 0.0, 0.0], [0.0, 0.0, 0.0]])  # rate 
 OMEGA_SHEAR = np.array([0.0, 0.0, -0.5])                                  # its rotation rate
 
 
-def rigid_sphere_velocity(x, e, radius=1.0):
+def reference_rigid_sphere_velocity(x, e, radius=1.0):
     """Stokes flow past a force- and torque-free rigid sphere in u_inf = E x (Batchelor 1967)."""
     r = np.linalg.norm(x, axis=-1)[..., None]
     xex = np.einsum("...i,ij,...j->...", x, e, x)[..., None]
     return (x @ e.T) * (1 - radius ** 5 / r ** 5) - 2.5 * x * xex / r ** 2 * (radius ** 3 / r ** 3 - radius ** 5 / r ** 5)
 
 
-def rigid_sphere_pressure(x, e, radius=1.0):
+def reference_rigid_sphere_pressure(x, e, radius=1.0):
     r = np.linalg.norm(x, axis=-1)
     return -5.0 * radius ** 3 * np.einsum("...i,ij,...j->...", x, e, x) / r ** 5
 
@@ -192,9 +190,9 @@ def test_rigid_sphere_traction_is_five_e_dot_n():
     h = 1e-5
     for n in rng.normal(size=(4, 3)):
         n /= np.linalg.norm(n)
-        jac = np.column_stack([(rigid_sphere_velocity(n + h * d, e) - rigid_sphere_velocity(n - h * d, e)) / (2 * h)
+        jac = np.column_stack([central_difference(lambda y: reference_rigid_sphere_velocity(y, e), n, d, h)
                                for d in np.eye(3)])
-        traction = (-rigid_sphere_pressure(n, e) * np.eye(3) + jac + jac.T) @ n
+        traction = (-reference_rigid_sphere_pressure(n, e) * np.eye(3) + jac + jac.T) @ n
         # central differences, h = 1e-5: truncation ~h^2 = 1e-10, round-off ~eps/h ~ 1e-11
         np.testing.assert_allclose(traction, 5 * e @ n, atol=1e-8)
 
@@ -216,8 +214,7 @@ def test_rigid_sphere_intrinsic_viscosity_converges_to_five_halves():
         # the discrete Sigma is (c/V)(5E - p_inf I) and N1 = N2 = 0 up to round-off (1e-12)
         assert abs(n1) < 1e-12 and abs(n2) < 1e-12
     h = [mesh_size(lv) for lv in LEVELS]
-    # P1 interpolation of a smooth density on an inscribed polyhedron: O(h^2)
-    assert eoc(h, err) == pytest.approx(2.0, abs=0.2)
+    assert_order(h, err, 2.0, 0.2, "P1 interpolation of a smooth density on an inscribed polyhedron: O(h^2)")
     # level 4 error bounded by the observed convergence: err4 <= err3 / 3 (order >~ 1.6)
     assert err[2] < err[1] / 3 and err[2] < 2e-3
 
@@ -232,7 +229,8 @@ def test_uniform_pressure_gives_isotropic_stress():
         n = vertex_normals(m.points, m.triangles)
         sig = an.particle_stress(m.points, m.triangles, p * n, None, 1.0)
         err.append(np.abs(sig + p * np.eye(3)).max())
-    assert eoc([mesh_size(lv) for lv in LEVELS], err) == pytest.approx(2.0, abs=0.2)  # O(h^2), as above
+    assert_order([mesh_size(lv) for lv in LEVELS], err, 2.0, 0.2,
+                 "O(h^2), as above (P1 load on an inscribed polyhedron)")
 
 
 def test_p1_integration_matches_midpoint_quadrature():

@@ -16,6 +16,9 @@ from capsule_fem.mesh.topology import incidence_operator, umbrella_operator
 from capsule_fem.model.markers import interpolate_on_surface, locate_on_surface
 from capsule_fem.model.motion import nodal_area_vectors, regularised_velocity, remove_volume_flux
 
+from helpers.convergence import assert_order
+from helpers.finite_differences import central_difference
+
 
 # ----------------------------------------------------------------------------- ODE test problem
 # x' = w(t) J x with w(t) = 1 + 0.5 cos t: a time-dependent rotation whose exact
@@ -25,7 +28,7 @@ def _rhs(x, t):
     return w * np.stack([-x[:, 1], x[:, 0]], axis=1)
 
 
-def _exact(t):
+def reference_solution(t):
     a = t + 0.5 * np.sin(t)
     return np.array([[np.cos(a), np.sin(a)]])
 
@@ -46,7 +49,7 @@ def _integrate(integrator, h, t_end=3.0):
     for dt in _variable_steps(h, t_end):
         x = integrator.step(_rhs, x, t, dt)
         t += dt
-    return np.abs(x - _exact(t)).max()
+    return np.abs(x - reference_solution(t)).max()
 
 
 def _naive_ab2_error(h, t_end=3.0):
@@ -62,11 +65,7 @@ def _naive_ab2_error(h, t_end=3.0):
             x = x + dt * (1.5 * v - 0.5 * v_prev)
         v_prev = v
         t += dt
-    return np.abs(x - _exact(t)).max()
-
-
-def _order(errors, hs):
-    return np.polyfit(np.log(hs), np.log(errors), 1)[0]
+    return np.abs(x - reference_solution(t)).max()
 
 
 HS = np.array([0.02, 0.01, 0.005])
@@ -81,22 +80,19 @@ def test_ab2_coefficients_reduce_to_constant_step():
 
 def test_ab2_variable_step_is_second_order():
     errs = [_integrate(AB2(), h) for h in HS]
-    p = _order(errs, HS)
-    assert 1.75 < p < 2.25, (errs, p)
+    assert_order(HS, errs, 2.0, 0.25, "AB2 with variable-step weights; slope tolerance: module docstring")
 
 
 def test_naive_ab2_weights_lose_an_order_on_variable_steps():
     # the same test problem discriminates: constant-step weights give first order,
     # so the order-2 assertion above could fail for a wrong implementation.
     errs = [_naive_ab2_error(h) for h in HS]
-    p = _order(errs, HS)
-    assert 0.75 < p < 1.25, (errs, p)
+    assert_order(HS, errs, 1.0, 0.25, "constant-step AB2 weights on O(1) step ratios; slope tolerance: module docstring")
 
 
 def test_rk2_is_second_order():
     errs = [_integrate(RK2(), h) for h in HS]
-    p = _order(errs, HS)
-    assert 1.75 < p < 2.25, (errs, p)
+    assert_order(HS, errs, 2.0, 0.25, "RK2 (Heun); slope tolerance: module docstring")
 
 
 def test_ab2_exact_for_linear_in_time_velocity():
@@ -252,7 +248,7 @@ def test_volume_flux_removal_makes_dvdt_zero():
     v = rng.standard_normal(m.points.shape)
     a = nodal_area_vectors(m.points, tri, inc)
     eps = 1e-6
-    fd = (enclosed_volume(m.points + eps * v, tri) - enclosed_volume(m.points - eps * v, tri)) / (2 * eps)
+    fd = central_difference(lambda y: enclosed_volume(y, tri), m.points, v, eps)
     assert abs(fd - np.sum(a * v)) < 1e-7 * np.abs(a).sum()   # central difference: O(eps^2)
     w = remove_volume_flux(m.points, tri, v, inc)
     assert abs(np.sum(a * w)) < 1e-12 * np.abs(a * v).sum()

@@ -5,6 +5,8 @@ import pytest
 from capsule_fem import mesh as g
 from capsule_fem.mesh.validation import MeshError
 
+from helpers.convergence import local_orders, order_table
+
 
 @pytest.mark.parametrize("level, nodes", [(0, 12), (1, 42), (2, 162), (3, 642), (4, 2562), (5, 10242)])
 def test_icosphere_node_counts(level, nodes):
@@ -19,14 +21,16 @@ def test_icosphere_node_counts(level, nodes):
 
 def test_volume_and_area_converge_second_order():
     # Inscribed flat triangles: the volume/area deficits scale as h^2 (h halves per level).
+    levels = (2, 3, 4)
+    h = [2.0 ** -lev for lev in levels]
     errs_v, errs_a = [], []
-    for lev in (2, 3, 4):
+    for lev in levels:
         m = g.icosphere(lev)
         errs_v.append(abs(m.volume() - 4 * np.pi / 3))
         errs_a.append(abs(m.area() - 4 * np.pi))
     for errs in (errs_v, errs_a):
-        order = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
-        assert np.all(order > 1.9), order
+        # every two-point order, not only the fit: the deficits are already asymptotic
+        assert np.all(local_orders(h, errs) > 1.9), order_table(h, errs)
 
 
 @pytest.mark.parametrize("kind", ["prolate", "oblate"])

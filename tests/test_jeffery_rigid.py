@@ -16,6 +16,7 @@ import pytest
 from capsule_fem.mesh.shapes import spheroid
 from capsule_fem.stokes.solver import StokesSolver
 
+from helpers.convergence import assert_order_above
 from helpers.rigid import rigid_fit
 
 R = 2.0
@@ -55,10 +56,11 @@ def test_viscous_spheroid_turns_at_jefferys_rate(psi_deg):
 
 def test_jeffery_rate_error_converges():
     # observed 4.6e-5 -> 4.5e-6 from 162 to 642 nodes (order ~3.3 in h); assert at least
-    # second order (the double layer's observed order on the sphere, test_stokes.py): ratio > 4.
+    # second order (the double layer's observed order on the sphere, test_stokes.py): ratio > 4,
+    # i.e. observed order > 2 with h halving from level 2 to 3.
     errors = []
     for level in (2, 3):
         omega, _, jeffery = _omega_error(level, 0.0)
         errors.append(abs(omega[2] / jeffery - 1.0))
-    e2, e3 = errors
-    assert e2 / e3 > 4.0
+    assert_order_above([2.0 ** -2, 2.0 ** -3], errors, 2.0,
+                       "the double layer's observed order on the sphere (test_stokes.py)")

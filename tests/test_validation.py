@@ -21,6 +21,10 @@ from capsule_fem.rundir.diagnostics import read_diagnostics
 from capsule_fem.run.runner import run
 from capsule_fem.model.scene import parse_scene
 
+from helpers.convergence import assert_order_above
+
+H_LEVELS_2_3 = [2.0 ** -2, 2.0 ** -3]   # nominal mesh sizes of levels 2 and 3 (h halves per level)
+
 
 def _run(tmp_path, name, capsule, membrane, flow, time, every=0.05):
     sc = parse_scene({"capsule": capsule, "membrane": membrane, "flow": flow,
@@ -75,7 +79,7 @@ def test_initial_deformation_rate(tmp_path, law, lam):
         assert max(errs) < 2e-3, errs
     else:
         assert errs[0] < 3e-2 and errs[1] < 8e-3, errs
-        assert np.log2(errs[0] / errs[1]) > 1.5, errs
+        assert_order_above(H_LEVELS_2_3, errs, 1.5, "observed order 2.0 less a margin (comment above)")
 
 
 # ----------------------------------------------------------------------------- steady capsule
@@ -147,8 +151,7 @@ def test_volume_drift_without_correction_converges(tmp_path):
         s = run(sc, tmp_path / f"L{level}", quiet=True)
         rates.append(s["volume"]["drift_per_unit_time"])
     rates = np.abs(rates)
-    order = np.log2(rates[0] / rates[1])
-    assert order > 1.5, (rates, order)
+    assert_order_above(H_LEVELS_2_3, rates, 1.5, "observed order 2.06 less a margin (comment above)")
     assert rates[0] < 5e-3 and rates[1] < 1.5e-3, rates
 
 
