@@ -13,6 +13,8 @@ from scipy.optimize import brentq
 
 from capsule_fem.membrane.laws import NeoHookean, Skalak, Tension, invariants
 
+from helpers.finite_differences import central_difference
+
 RTOL = 1e-12
 ELASTIC = [Skalak(1.0), Skalak(10.0), NeoHookean()]
 
@@ -158,8 +160,8 @@ def test_tensions_are_energy_derivatives(l1, l2):
     h = 1e-6
     for law in ELASTIC + [Tension(0.8)]:
         T1, T2 = law.tensions(l1, l2)
-        d1 = (law.energy_density(l1 + h, l2) - law.energy_density(l1 - h, l2)) / (2 * h)
-        d2 = (law.energy_density(l1, l2 + h) - law.energy_density(l1, l2 - h)) / (2 * h)
+        d1 = central_difference(lambda a: law.energy_density(a, l2), l1, 1.0, h)
+        d2 = central_difference(lambda b: law.energy_density(l1, b), l2, 1.0, h)
         assert T1 == pytest.approx(d1 / l2, rel=1e-7, abs=1e-8)
         assert T2 == pytest.approx(d2 / l1, rel=1e-7, abs=1e-8)
 
@@ -172,5 +174,5 @@ def test_invariant_derivatives(l1, l2):
     for law in ELASTIC + [Tension(0.8)]:
         W1, W2 = law.dW_dI(I1, I2)
         e = law.energy_invariants
-        assert W1 == pytest.approx((e(I1 + h, I2) - e(I1 - h, I2)) / (2 * h), rel=1e-7, abs=1e-8)
-        assert W2 == pytest.approx((e(I1, I2 + h) - e(I1, I2 - h)) / (2 * h), rel=1e-7, abs=1e-8)
+        assert W1 == pytest.approx(central_difference(lambda a: e(a, I2), I1, 1.0, h), rel=1e-7, abs=1e-8)
+        assert W2 == pytest.approx(central_difference(lambda b: e(I1, b), I2, 1.0, h), rel=1e-7, abs=1e-8)

@@ -11,7 +11,7 @@ from capsule_fem.mesh.topology import edges
 from capsule_fem.mesh.surface import enclosed_volume, surface_area
 from capsule_fem.mesh.shapes import spheroid
 from capsule_fem.mesh.topology import incidence_operator
-from capsule_fem.model.motion import remove_volume_flux as remove_np
+from capsule_fem.model.motion import remove_volume_flux as reference_remove_volume_flux
 
 
 def _mesh():
@@ -23,7 +23,7 @@ def _mesh():
 def test_volume_flux_kernel_equals_numpy():
     m, x = _mesh()
     v = np.cos(2 * x) + 0.1
-    ref = remove_np(x, m.triangles, v, incidence_operator(m.triangles, len(x)))
+    ref = reference_remove_volume_flux(x, m.triangles, v, incidence_operator(m.triangles, len(x)))
     out = np.empty_like(v)
     mk.remove_volume_flux(x, m.triangles.astype(np.int64), v, np.empty_like(x), out)
     assert np.abs(out - ref).max() <= 1e-12 * np.abs(ref).max()
