@@ -43,16 +43,10 @@ with ``quiet``.
 """
 from __future__ import annotations
 
-import math
 import shutil
 import sys
-import time
 from pathlib import Path
-from typing import NamedTuple
 
-import numpy as np
-
-from capsule_fem.mesh.surface import enclosed_volume, surface_area
 from capsule_fem.model.model import Model, build_model
 from capsule_fem.model.scene import (
     RESUMABLE_CHANGES,
@@ -64,58 +58,30 @@ from capsule_fem.model.scene import (
 )
 from capsule_fem.rundir.atomic import (
     remove_stale_temporaries,
-    write_json_atomic,
     write_text_atomic,
 )
 from capsule_fem.rundir.checkpoint import (
     CheckpointError,
     load_checkpoint,
-    save_checkpoint,
 )
 from capsule_fem.rundir.lock import DirectoryInUse, DirectoryLock
 from capsule_fem.rundir.names import (
-    CAPSULE_SERIES,
     CHECKPOINT,
-    DIAGNOSTICS,
-    LAST_GOOD,
     LOCK,
-    MARKER_SERIES,
     RUN_FILES,
     SCENE,
     SUMMARY,
-    VTK_DIR,
 )
-from capsule_fem.stepping.guards import Guards, InstabilityError
-from capsule_fem.stepping.integrators import make_integrator
-from capsule_fem.stepping.timestep import adaptive_dt, land_on_event
 
-from .events import EVENT_TOL
-from .observers import Checkpoints, Diagnostics, VTKFrames
-from .progress import Progress
+from .loop import Segment
 from .summary import summarise
 
-__all__ = ["run", "RunError", "Run", "Segment", "Snapshot", "summarise", "RUN_FILES", "LOCK_FILE"]
+__all__ = ["run", "RunError", "Run", "summarise", "RUN_FILES", "LOCK_FILE"]
 
 LOCK_FILE = LOCK  # 0.1 name
 
-# wall seconds between block writes of diagnostics rows and VTK collection listings
-OUTPUT_FLUSH_S = 2.0
-
-
 class RunError(ValueError):
     """A run cannot start (existing output without --resume, scene mismatch on resume...)."""
-
-
-class Snapshot(NamedTuple):
-    """Everything a checkpoint holds: the state and what continues it bit for bit."""
-
-    state: np.ndarray
-    t: float
-    step: int
-    dt: float
-    history: dict
-    events: dict          # observer name -> next firing index
-    solver_w: object      # the Stokes solver's warm start (None at lambda = 1)
 
 
 class Run:
@@ -142,19 +108,19 @@ class Run:
         self.quiet = quiet
         self.stream = stream or sys.stdout
         self.on_record = on_record
-        self._checkpoint = None
+        self.resume_checkpoint = None  # the checkpoint a resume continues (loaded by the checks)
         self._lock = DirectoryLock(self.out)
         self.restarted = False  # --resume found no checkpoint yet and starts from t = 0
         self.initial_state_from = None if initial_state_from is None else Path(initial_state_from)
-        self._initial_state = None
+        self.initial_state = None      # the state taken from initial_state_from, if given
         try:
             self._prepare()  # every check before anything is written
             self.model = model or build_model(scene)
-            if self._initial_state is not None:
+            if self.initial_state is not None:
                 want = self.model.initial_state().shape
-                if self._initial_state.shape != want:
+                if self.initial_state.shape != want:
                     raise RunError(f"initial state from {self.initial_state_from}: shape "
-                                   f"{self._initial_state.shape}, but this scene's mesh needs {want}")
+                                   f"{self.initial_state.shape}, but this scene's mesh needs {want}")
         except BaseException:
             self._release_lock()
             raise
@@ -189,7 +155,7 @@ class Run:
             src = self.initial_state_from
             ck = src / CHECKPOINT if src.is_dir() else src
             try:
-                self._initial_state = load_checkpoint(ck)["state"]
+                self.initial_state = load_checkpoint(ck)["state"]
             except CheckpointError as exc:
                 raise RunError(f"initial state: {exc}") from None
         if self.resume:
@@ -197,9 +163,9 @@ class Run:
             if not ck.is_file():
                 self._restart_before_first_checkpoint(ck)
                 return
-            self._checkpoint = load_checkpoint(ck)
+            self.resume_checkpoint = load_checkpoint(ck)
             try:
-                old = scene_from_toml(self._checkpoint["scene_toml"], source=str(ck))
+                old = scene_from_toml(self.resume_checkpoint["scene_toml"], source=str(ck))
             except SceneError as exc:
                 raise RunError(f"--resume: the checkpoint's scene is invalid: {exc}") from None
             diff = scene_differences(self.scene, old)
@@ -263,217 +229,6 @@ class Run:
                     p.unlink()
         self.scene_toml = scene_to_toml(self.scene)
         write_text_atomic(out / SCENE, self.scene_toml)
-
-
-class Segment:
-    """One execution of a :class:`Run`: from its start (t = 0 or the checkpoint) to t_end.
-
-    Holds the integrator, the guards, the observers and the open output files; ``state``,
-    ``t``, ``step`` and ``dt`` are mirrored on the run (``run.t`` ...) for callbacks."""
-
-    def __init__(self, run: Run):
-        self.run, self.scene, self.model, self.out = run, run.scene, run.model, run.out
-        sc, model = self.scene, self.model
-        tri = model.triangles
-        x0 = model.reference.points
-        self.V0 = run.V0 = enclosed_volume(x0, tri)
-        self.A0 = run.A0 = surface_area(x0, tri)
-        self.integ = make_integrator(sc.time.scheme)
-        self.guards = Guards(tri, self.V0, self.A0, sc.time.max_volume_change,
-                             sc.time.max_area_change, sc.time.max_energy, sc.time.dt_factor)
-        self._start_state()
-        self._open_outputs()
-
-    # ------------------------------------------------------------------ set-up
-    def _start_state(self) -> None:
-        run, model = self.run, self.model
-        if run.resume:
-            ck = run._checkpoint
-            self.state, self.t, self.step, self.dt = ck["state"], ck["t"], ck["step"], ck["dt"]
-            self.integ.restore(ck["history"])
-            model.restore_solver_state(ck["arrays"].get("solver_w"))
-            self.wall_before = ck["wall_s"]
-            self._resume_events = ck["events"]
-        else:
-            self.state = (model.initial_state() if run._initial_state is None
-                          else run._initial_state.copy())
-            self.t, self.step, self.dt = 0.0, 0, 0.0
-            self.wall_before = 0.0
-            self._resume_events = None
-
-    def _open_outputs(self) -> None:
-        """The observers and their files.  Rows and frames are written in blocks every
-        OUTPUT_FLUSH_S of wall time and before every checkpoint (a resume keeps only what
-        precedes its checkpoint): per-record writes would cost an HDF5 write and a growing
-        collection rewrite each."""
-        from capsule_fem.rundir.diagnostics import DiagnosticsFile
-        from capsule_fem.rundir.vtk import VTKSeries
-
-        sc, out, resume = self.scene, self.out, self.run.resume
-        self.diagnostics_file = DiagnosticsFile(out / DIAGNOSTICS, "a" if resume else "w",
-                                                attrs={"scene_toml": self.run.scene_toml},
-                                                flush_every_s=OUTPUT_FLUSH_S)
-        self.observers = [Diagnostics(sc.output.diagnostics_every, self.diagnostics_file,
-                                      self.run.on_record)]
-        self.frames = None
-        if sc.output.vtk_every > 0:
-            self.frames = VTKFrames(sc.output.vtk_every,
-                                    VTKSeries(out / VTK_DIR, CAPSULE_SERIES, list_every_s=OUTPUT_FLUSH_S),
-                                    VTKSeries(out / VTK_DIR, MARKER_SERIES, list_every_s=OUTPUT_FLUSH_S))
-            self.observers.append(self.frames)
-        if sc.output.checkpoint_every > 0:
-            self.observers.append(Checkpoints(sc.output.checkpoint_every))
-        if resume:
-            for ob in self.observers:
-                if ob.name in self._resume_events and ob is not self.frames:
-                    ob.schedule.index = int(self._resume_events[ob.name])
-            if self.frames is not None:  # vtk_every may change on resume
-                every = self.frames.schedule.every
-                self.frames.schedule.index = int(math.floor(self.t / every + EVENT_TOL)) + 1
-            self.diagnostics_file.truncate_after(self.t)
-            if self.frames is not None:
-                self.frames.capsule.truncate_after(self.t)
-                self.frames.markers.truncate_after(self.t)
-        self.last_checkpoint_t = self.t if resume else None
-        self.last_good = None
-
-    # ------------------------------------------------------------- snapshots
-    def event_indices(self) -> dict:
-        return {ob.name: ob.schedule.index for ob in self.observers}
-
-    def snapshot(self, t: float) -> Snapshot:
-        """The state at observer time ``t`` (the step and dt of the loop now)."""
-        return Snapshot(self.state, t, self.step, self.dt, self.integ.history(),
-                        self.event_indices(), self.model.solver_state())
-
-    def remember_good(self, t: float) -> None:
-        self.last_good = self.snapshot(t)
-
-    def flush_outputs(self) -> None:
-        self.diagnostics_file.flush()
-        if self.frames is not None:
-            self.frames.sync()
-
-    def checkpoint(self, name: str, snap: Snapshot) -> None:
-        """Write DIR/name (checkpoint.npz or last_good.npz) after flushing the outputs."""
-        self.flush_outputs()
-        save_checkpoint(self.out / name, state=snap.state, t=snap.t, dt=snap.dt, step=snap.step,
-                        scene_toml=self.run.scene_toml, history=snap.history, events=snap.events,
-                        wall_s=self.wall_before + time.perf_counter() - self.wall0,
-                        arrays={"solver_w": snap.solver_w})
-        if name == CHECKPOINT:
-            self.last_checkpoint_t = snap.t
-
-    def fire(self, t: float) -> None:
-        """The observers due at ``t``, in order (diagnostics, VTK, checkpoint)."""
-        for ob in self.observers:
-            if ob.schedule.due(t):
-                ob.fire(self, t)
-
-    def _mirror(self) -> None:
-        self.run.t, self.run.step, self.run.dt = self.t, self.step, self.dt
-
-    # ------------------------------------------------------------------- loop
-    def _step(self) -> bool:
-        """One time step, landing on the next event; True if it landed on one."""
-        sc, model, state, t = self.scene, self.model, self.state, self.t
-        nodes = model.nodes(state)
-        l_min = model.shortest_edge(state)
-        dt_ad = adaptive_dt(l_min, model.capillary_number, sc.time.dt_factor,
-                            model.bending_modulus, sc.time.bending_dt_factor, sc.time.max_dt)
-        t_ev = min([ob.schedule.next_time for ob in self.observers] + [sc.time.t_end])
-        h, lands = land_on_event(t, dt_ad, t_ev)
-        before = Snapshot(state, t, self.step, self.dt, self.integ.history(),
-                          self.event_indices(), model.solver_state())
-        try:
-            new = self.integ.step(model.state_velocity, state, t, h)
-            t_new = t_ev if lands else t + h
-            self.guards.check(model.nodes(new), nodes, t_new)
-        except InstabilityError as exc:
-            self.checkpoint(LAST_GOOD, before)
-            raise self._explain(exc, dt_ad, l_min) from None
-        self.state, self.t = model.project_markers(new), t_new
-        self.step += 1
-        self.dt = h
-        self._mirror()
-        return lands
-
-    def _explain(self, exc: InstabilityError, dt_ad: float, l_min: float) -> InstabilityError:
-        """The error to raise: with a suggested dt_factor, or the bending factor when the
-        bending cap set this step."""
-        sc, model = self.scene, self.model
-        if exc.suggested_dt_factor is None:   # raised inside the integrator
-            exc = InstabilityError(exc.cause, exc.t, 0.5 * sc.time.dt_factor, exc.hint)
-        if dt_ad < sc.time.dt_factor * model.capillary_number * l_min * (1 - 1e-12) \
-                and model.bending_modulus > 0:
-            return InstabilityError(exc.cause, exc.t, exc.suggested_dt_factor,
-                                    "(the bending limit set dt here: try time.bending_dt_factor = "
-                                    f"{0.5 * sc.time.bending_dt_factor:.3g})")
-        return exc
-
-    def execute(self) -> dict:
-        run, sc, model, out = self.run, self.scene, self.model, self.out
-        progress = Progress(sc.time.t_end, self.t, run.quiet, sc.output.log_every_s, run.stream)
-        if not run.quiet:
-            progress.log(("resuming " if run.resume else
-                          "no checkpoint yet, starting again " if run.restarted else "starting ")
-                         + f"{out} at t = {self.t:g}")
-            progress.log(model.describe(sc.time.scheme, model.measure_velocity_cost()))
-        self.wall0 = time.perf_counter()
-        self._mirror()
-        t_end = sc.time.t_end
-        status = "failed"
-        try:
-            if not run.resume:
-                self.fire(self.t)
-            progress.start(self.step)
-            tol_end = EVENT_TOL * max(t_end, 1.0)
-            while self.t < t_end - tol_end:
-                if self._step():
-                    try:
-                        self.fire(self.t)
-                    except InstabilityError:
-                        if self.last_good is not None:
-                            self.checkpoint(LAST_GOOD, self.last_good)
-                        raise
-                progress.update(self.t, self.step)
-            # final checkpoint (so a longer t_end can be resumed) unless one was just written
-            if self.last_checkpoint_t != self.t:
-                self.checkpoint(CHECKPOINT, self.snapshot(self.t))
-            status = "completed"
-        except InstabilityError:
-            status = "unstable"
-            raise
-        except KeyboardInterrupt:
-            status = "interrupted"
-            raise
-        finally:
-            progress.close(self.t, self.step)
-            try:
-                if self.frames is not None:
-                    self.frames.sync()
-            finally:
-                self.diagnostics_file.close()
-            run.wall_s = self.wall_before + time.perf_counter() - self.wall0
-            if status == "completed":
-                self._finish(progress)
-        return run.summary
-
-    def _finish(self, progress: Progress) -> None:
-        run, out = self.run, self.out
-        wall = run.wall_s
-        run.summary = summarise(out, self.scene, steps=self.step, wall_s=wall, V0=self.V0,
-                                evaluations=self.integ.evaluations)
-        if run.initial_state_from is not None:
-            run.summary["initial_state_from"] = str(run.initial_state_from)
-        write_json_atomic(out / SUMMARY, run.summary)
-        if not run.quiet:
-            s, fin = run.summary, run.summary["final"]
-            fmt = lambda v: "nan" if v is None else f"{v:.4g}"  # noqa: E731
-            progress.log(f"done: t = {self.t:g}, {self.step} steps, {wall:.1f} s wall "
-                         f"({1e3 * s['wall_per_step_s']:.3g} ms/step); "
-                         f"theta = {fmt(fin['theta_deg'])} deg, D = {fmt(fin['taylor_deformation'])}, "
-                         f"[eta] = {fmt(fin['intrinsic_viscosity'])}; summary in {out / SUMMARY}")
 
 
 def run(scene: Scene, out_dir=None, *, resume=False, force=False, quiet=False, stream=None,
