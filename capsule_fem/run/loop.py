@@ -26,7 +26,7 @@ from capsule_fem.rundir.names import (
 )
 from capsule_fem.stepping.guards import Guards, InstabilityError
 from capsule_fem.stepping.integrators import make_integrator
-from capsule_fem.stepping.timestep import adaptive_dt, land_on_event
+from capsule_fem.stepping.timestep import land_on_event, time_step
 
 from .events import EVENT_TOL
 from .observers import Checkpoints, Diagnostics, VTKFrames
@@ -165,8 +165,8 @@ class Segment:
         sc, model, state, t = self.scene, self.model, self.state, self.t
         nodes = model.nodes(state)
         l_min = model.shortest_edge(state)
-        dt_ad = adaptive_dt(l_min, model.capillary_number, sc.time.dt_factor,
-                            model.bending_modulus, sc.time.bending_dt_factor, sc.time.max_dt)
+        dt_ad, limit = time_step(l_min, model.capillary_number, sc.time.dt_factor,
+                                 model.bending_modulus, sc.time.bending_dt_factor, sc.time.max_dt)
         t_ev = min([ob.schedule.next_time for ob in self.observers] + [sc.time.t_end])
         h, lands = land_on_event(t, dt_ad, t_ev)
         before = Snapshot(state, t, self.step, self.dt, self.integ.history(),
@@ -177,21 +177,20 @@ class Segment:
             self.guards.check(model.nodes(new), nodes, t_new)
         except InstabilityError as exc:
             self.checkpoint(LAST_GOOD, before)
-            raise self._explain(exc, dt_ad, l_min) from None
+            raise self._explain(exc, limit) from None
         self.state, self.t = model.project_markers(new), t_new
         self.step += 1
         self.dt = h
         self._mirror()
         return lands
 
-    def _explain(self, exc: InstabilityError, dt_ad: float, l_min: float) -> InstabilityError:
+    def _explain(self, exc: InstabilityError, limit: str) -> InstabilityError:
         """The error to raise: with a suggested dt_factor, or the bending factor when the
         bending cap set this step."""
-        sc, model = self.scene, self.model
+        sc = self.scene
         if exc.suggested_dt_factor is None:   # raised inside the integrator
             exc = InstabilityError(exc.cause, exc.t, 0.5 * sc.time.dt_factor, exc.hint)
-        if dt_ad < sc.time.dt_factor * model.capillary_number * l_min * (1 - 1e-12) \
-                and model.bending_modulus > 0:
+        if limit == "bending":
             return InstabilityError(exc.cause, exc.t, exc.suggested_dt_factor,
                                     "(the bending limit set dt here: try time.bending_dt_factor = "
                                     f"{0.5 * sc.time.bending_dt_factor:.3g})")

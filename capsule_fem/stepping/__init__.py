@@ -6,5 +6,5 @@ from capsule_fem._lazy import exports
 __getattr__, __dir__, __all__ = exports(__name__, {
     'integrators': ['Integrator', 'AB2', 'RK2', 'make_integrator', 'ab2_coefficients'],
     'guards': ['Guards', 'InstabilityError'],
-    'timestep': ['adaptive_dt', 'land_on_event', 'BENDING_DT_FACTOR'],
+    'timestep': ['time_step', 'TimeStep', 'adaptive_dt', 'land_on_event', 'BENDING_DT_FACTOR'],
 })

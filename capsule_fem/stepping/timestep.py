@@ -22,21 +22,42 @@ default ``bending_dt_factor = 0.2`` keeps a factor of 4 to the measured limit:
 """
 from __future__ import annotations
 
-__all__ = ['BENDING_DT_FACTOR', 'adaptive_dt', 'land_on_event']
+from typing import NamedTuple
+
+__all__ = ['BENDING_DT_FACTOR', 'TimeStep', 'time_step', 'adaptive_dt', 'land_on_event']
 
 BENDING_DT_FACTOR = 0.2
+
+
+class TimeStep(NamedTuple):
+    """The step and the limit that set it: "shear" (dt_factor Ca l_min), "bending"
+    (bending_dt_factor Ca l_min^3 / kB) or "max_dt"."""
+
+    dt: float
+    limit: str
+
+
+def time_step(l_min: float, capillary_number: float, dt_factor: float,
+              bending_modulus: float = 0.0, bending_dt_factor: float = BENDING_DT_FACTOR,
+              max_dt: float = 0.0) -> TimeStep:
+    """dt = min(dt_factor Ca l_min, bending_dt_factor Ca l_min^3 / kB [kB > 0], max_dt [> 0]),
+    with the name of the active limit (the first of equal ones)."""
+    dt, limit = dt_factor * capillary_number * l_min, "shear"
+    if bending_modulus > 0.0:
+        bending = bending_dt_factor * capillary_number * l_min ** 3 / bending_modulus
+        if bending < dt:
+            dt, limit = bending, "bending"
+    if 0.0 < max_dt < dt:
+        dt, limit = max_dt, "max_dt"
+    return TimeStep(dt, limit)
 
 
 def adaptive_dt(l_min: float, capillary_number: float, dt_factor: float,
                 bending_modulus: float = 0.0, bending_dt_factor: float = BENDING_DT_FACTOR,
                 max_dt: float = 0.0) -> float:
-    """dt = min(dt_factor Ca l_min, bending_dt_factor Ca l_min^3 / kB [kB > 0], max_dt [> 0])."""
-    dt = dt_factor * capillary_number * l_min
-    if bending_modulus > 0.0:
-        dt = min(dt, bending_dt_factor * capillary_number * l_min ** 3 / bending_modulus)
-    if max_dt > 0.0:
-        dt = min(dt, max_dt)
-    return dt
+    """The step of :func:`time_step` alone."""
+    return time_step(l_min, capillary_number, dt_factor, bending_modulus, bending_dt_factor,
+                     max_dt).dt
 
 
 def land_on_event(t: float, dt: float, t_event: float) -> tuple[float, bool]:
