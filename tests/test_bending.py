@@ -13,16 +13,12 @@ from capsule_fem.mesh.shapes import icosphere, spheroid, spheroid_semi_axes
 from capsule_fem.membrane.laws import Skalak
 from capsule_fem.membrane.membrane import Membrane
 
+from helpers.convergence import assert_order_above
 from helpers.rigid import rigid_fit
 from helpers.finite_differences import minus_energy_gradient
 
 LEVELS = (2, 3, 4)
-
-
-def observed_order(errors):
-    """Least-squares slope of log(err) against log(h), h = 2^-level."""
-    h = 2.0 ** -np.asarray(LEVELS, float)
-    return np.polyfit(np.log(h), np.log(np.asarray(errors)), 1)[0]
+H = 2.0 ** -np.asarray(LEVELS, float)   # nominal mesh size of each level (h halves per level)
 
 
 def bending_only(mesh, kb, c0, kind="pointwise"):
@@ -36,7 +32,7 @@ def bending_forces(mesh, x, kb, c0, kind="pointwise"):
     return with_b.nodal_forces(x) - without.nodal_forces(x), with_b
 
 
-def twoH_spheroid(x, axes):
+def reference_twoH_spheroid(x, axes):
     """Exact 2H (outward n, H = -1/R on a sphere) of the ellipsoid with semi-axes ``axes``."""
     h = np.sqrt(np.sum(x**2 / axes**4, axis=1))
     return (np.sum(x**2, axis=1) - np.sum(axes**2)) / (np.prod(axes) ** 2 * h**3)
@@ -105,7 +101,7 @@ def test_sphere_energy():
         e = Membrane(m, Skalak(10.0), kb, 0.0).energy(m.points)["bending"]
         errs.append(abs(e / (8 * np.pi * kb) - 1))
     assert errs[0] < 0.03 and errs[1] < 0.008
-    assert observed_order(errs) > 1.9
+    assert_order_above(H, errs, 1.9, "issue 2: second order, observed 1.99")
 
 
 def test_sphere_energy_is_radius_independent():
@@ -136,7 +132,7 @@ def test_sphere_spontaneous_curvature_normal_force():
             e_plus = mem.energy((1 + d) * m.points)["bending"]
             dE = (e_plus - mem.energy((1 - d) * m.points)["bending"]) / (2 * d)
             assert -dE / a.sum() == pytest.approx(kb, rel=0.02)
-    assert observed_order(errs) > 1.9
+    assert_order_above(H, errs, 1.9, "(a) above: 2nd order, observed 1.99")
 
 
 def test_spheroid_energy():
@@ -150,7 +146,7 @@ def test_spheroid_energy():
         e = Membrane(m.copy(points=x), Skalak(10.0), 1.0, 0.0).energy(x)["bending"]
         energies.append(e)
         errs.append(abs(e - 30.9032))
-    assert observed_order(errs) > 1.9
+    assert_order_above(H, errs, 1.9, "observed order ~2 over levels 2-4")
     richardson = energies[2] + (energies[2] - energies[1]) / 3
     assert richardson == pytest.approx(30.9032, rel=1e-4)
 
@@ -183,12 +179,12 @@ def test_rest_curvature_converges(aspect_ratio):
     for level in LEVELS:
         m = spheroid(aspect_ratio, level)
         c = discrete_curvatures(m.points, m.triangles)
-        exact = twoH_spheroid(m.points, axes)
+        exact = reference_twoH_spheroid(m.points, axes)
         l2.append(np.sqrt(np.sum(c.mixed_area * (c.twoH - exact) ** 2) / c.mixed_area.sum()))
         mem = Membrane(m, Skalak(10.0), 1.0, -exact)
         energy.append(mem.energy(m.points)["bending"])
-    assert observed_order(l2) > 1.0
-    assert observed_order(energy) > 2.0
+    assert_order_above(H, l2, 1.0, f"(a) above: observed 1.2-1.5 (AR 2), 1.5-1.9 (AR 3); AR {aspect_ratio}")
+    assert_order_above(H, energy, 2.0, f"(b) above: observed 2.5-2.9 (AR 2), 3.0-3.7 (AR 3); AR {aspect_ratio}")
 
 
 @pytest.mark.parametrize("c0", [0.0, "rest"])
@@ -271,7 +267,8 @@ def test_variational_rest_shape_and_sphere_load():
         F, memb = bending_forces_kind(s, 1.0, 1.0, "variational")
         a = memb.lumped_areas(s.points)
         errs.append(abs(np.sum(F * s.points) / a.sum() - 1.0))
-    assert errs[0] < 2e-4 and observed_order(errs) > 2.0
+    assert errs[0] < 2e-4, errs
+    assert_order_above(H, errs, 2.0, "observed error 8e-5 / 1.5e-5 / 2.3e-6 at levels 2-4")
 
 
 def bending_forces_kind(mesh, kb, c0, kind):
