@@ -19,6 +19,8 @@ from capsule_fem.mesh.topology import edge_lengths
 from capsule_fem.mesh.shapes import icosphere, spheroid
 from capsule_fem.stokes.solver import StokesSolver, rigid_modes
 
+from helpers.convergence import assert_order_above
+
 LEVELS = (2, 3, 4)
 ZERO_FLOW = LinearFlow(np.zeros((3, 3)))
 
@@ -32,18 +34,14 @@ def spheres():
     return out
 
 
-def observed_order(hs, errs):
-    """Least-squares slope of log(err) against log(h)."""
-    return float(np.polyfit(np.log(hs), np.log(errs), 1)[0])
-
-
 def eoc(spheres, err_fn):
+    """(h, err) over LEVELS, h the mean edge length: the input of assert_order_above."""
     hs, errs = [], []
     for lev in LEVELS:
         m, s, h = spheres[lev]
         hs.append(h)
         errs.append(err_fn(m, s))
-    return observed_order(hs, errs), errs
+    return hs, errs
 
 
 def weights(m):
@@ -60,11 +58,11 @@ def test_single_layer_of_constant_is_16pi_over_3(spheres):
         n = m.n_points
         cols = [s.single_layer(m.points, np.tile(np.eye(3)[k], (n, 1))) * 8 * np.pi for k in range(3)]
         return np.abs(np.stack(cols, 2) - 16 * np.pi / 3 * np.eye(3)).max() / (16 * np.pi / 3)
-    order, errs = eoc(spheres, err)
+    hs, errs = eoc(spheres, err)
     # measured: errs 1.6e-2, 4.3e-3, 1.1e-3, order 1.9 (O(h^2) at these levels; a constant has
     # a tangential part, whose O(h) far-field error shows at level 5: 5.3e-4, with or without
     # the normal-load subtraction -- without it levels 2-4 gave 1.4e-2, 2.6e-3, 4.6e-4)
-    assert order > 1.6, (order, errs)
+    assert_order_above(hs, errs, 1.6, "measured 1.9 less the margin (module docstring)")
     assert errs[-1] < 2e-3
 
 
@@ -76,12 +74,12 @@ def test_single_layer_of_normal_vanishes(spheres):
     def err(m, s):
         n = m.points / np.linalg.norm(m.points, axis=1)[:, None]
         return np.abs(s.single_layer(m.points, n) * 8 * np.pi).max() / (16 * np.pi / 3)
-    order, errs = eoc(spheres, err)
-    assert order > 1.0, (order, errs)
+    hs, errs = eoc(spheres, err)
+    assert_order_above(hs, errs, 1.0, "measured 1.3, pre-asymptotic, less the margin")
     assert errs[-1] < 2e-4
 
 
-def sphere_normal_harmonic(l):
+def reference_sphere_normal_harmonic(l):
     """(P, grad P, A_l, B_l) for a degree-l solid harmonic P and the closed form of the single
     layer of the normal load n Y_l (Y_l = P on the unit sphere):
 
@@ -108,7 +106,7 @@ def sphere_normal_harmonic(l):
 
 @pytest.mark.parametrize("l", [1, 2, 3])
 def test_single_layer_of_normal_harmonic_load_is_second_order(spheres, l):
-    # Closed form: sphere_normal_harmonic.  The load is purely normal, so the normal-load
+    # Closed form: reference_sphere_normal_harmonic.  The load is purely normal, so the normal-load
     # subtraction leaves a density that vanishes at the target and the far-field vertex rule's
     # O(h) error is gone.  Measured max errors (relative to 16 pi / 3), levels 2, 3, 4 (5):
     #   l = 1: 8.8e-3, 2.1e-3, 5.2e-4 (1.3e-4): order 2.05 (levels 3-5: 1.99)
@@ -117,7 +115,7 @@ def test_single_layer_of_normal_harmonic_load_is_second_order(spheres, l):
     # Without the subtraction (smaller at level 2, but stalling at O(h) or worse):
     #   l = 1: 4.8e-3, 1.3e-3, 5.6e-4 (4.0e-4); l = 2: 1.2e-3, 2.6e-4, 2.9e-4 (1.8e-4);
     #   l = 3: 5.2e-4, 6.3e-5, 8.8e-5 (5.6e-5).
-    P, gradP, A, B = sphere_normal_harmonic(l)
+    P, gradP, A, B = reference_sphere_normal_harmonic(l)
 
     def err(m, s):
         x = m.points
@@ -126,8 +124,8 @@ def test_single_layer_of_normal_harmonic_load_is_second_order(spheres, l):
         grad_s = gradP(n) - l * Y * n      # d P / dr = l Y on the unit sphere
         exact = A * Y * n + B * grad_s
         return np.abs(s.single_layer(x, Y * n) * 8 * np.pi - exact).max() / (16 * np.pi / 3)
-    order, errs = eoc(spheres, err)
-    assert order > 1.8, (order, errs)
+    hs, errs = eoc(spheres, err)
+    assert_order_above(hs, errs, 1.8, f"l = {l}: measured 2.05-2.29 less the margin")
     assert errs[-1] < 1e-3, errs
 
 
@@ -164,8 +162,8 @@ def test_stresslet_flux_is_minus_4pi(spheres):
         out = np.zeros((m.n_points, 3, 3))
         bk.stresslet_flux(m.points, a, out)
         return np.abs(out + 4 * np.pi * np.eye(3)).max() / (4 * np.pi)
-    order, errs = eoc(spheres, err)
-    assert order > 0.8, (order, errs)
+    hs, errs = eoc(spheres, err)
+    assert_order_above(hs, errs, 0.8, "the bare vertex rule of a principal value: O(h), measured 1.0")
 
 
 def test_double_layer_of_constant_and_rigid_motions_is_exact(spheres):
@@ -217,8 +215,8 @@ def test_double_layer_spectrum_on_sphere(spheres):
 
     for field, mu in ((normal, 1.0), (toroidal, -3 / 5), (strain, -1 / 5), (spheroidal, 3 / 35)):
         fn = make(field, mu)
-        order, errs = eoc(spheres, fn)
-        assert order > 1.7, (fn.__name__, order, errs)
+        hs, errs = eoc(spheres, fn)
+        assert_order_above(hs, errs, 1.7, f"{fn.__name__}: measured 2.0 less the margin")
         assert errs[-1] < 5e-3, (fn.__name__, errs)
 
 
@@ -242,8 +240,8 @@ def test_uniform_traction_translates_sphere_at_stokes_velocity(spheres, lam):
         u = solver.velocity(m.points, np.tile(F / (4 * np.pi), (m.n_points, 1)))
         assert solver.last_iterations <= 10
         return np.abs(u - U).max() / np.linalg.norm(U)
-    order, errs = eoc(spheres, err)
-    assert order > 1.2, (order, errs)
+    hs, errs = eoc(spheres, err)
+    assert_order_above(hs, errs, 1.2, f"lambda = {lam}: measured 1.4-2.9 by lambda, less ~0.2")
     assert errs[-1] < 3e-3
 
 
@@ -261,8 +259,8 @@ def test_unloaded_sphere_in_shear_deforms_at_taylor_rate(spheres, lam):
         n = x / np.linalg.norm(x, axis=1)[:, None]
         u = StokesSolver(m, lam).velocity(x, np.zeros_like(x))
         return np.abs((u * n).sum(1) - k * n[:, 0] * n[:, 1]).max() / (k / 2)
-    order, errs = eoc(spheres, err)
-    assert order > 1.7, (order, errs)
+    hs, errs = eoc(spheres, err)
+    assert_order_above(hs, errs, 1.7, f"lambda = {lam}: measured 2.0 less the margin")
     assert errs[-1] < 5e-3
 
 
@@ -304,8 +302,8 @@ def test_single_layer_symmetry(spheres):
         a1 = (w[:, None] * g * s.single_layer(x, f)).sum()
         a2 = (w[:, None] * f * s.single_layer(x, g)).sum()
         return abs(a1 - a2) / abs(a1)
-    order, errs = eoc(spheres, asym)
-    assert order > 2.5, (order, errs)
+    hs, errs = eoc(spheres, asym)
+    assert_order_above(hs, errs, 2.5, "measured 3.0 less the margin")
 
 
 @pytest.mark.parametrize("lam", [1.0, 5.0])
