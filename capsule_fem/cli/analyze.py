@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 from capsule_fem.post.analyze import AnalyzeError, analyze_run
+from capsule_fem.rundir.names import ANALYSIS
 
 __all__ = ["add_analyze_parser", "cmd_analyze",]
 
@@ -58,9 +59,12 @@ def cmd_analyze(args) -> int:
         a = analyze_run(run_dir, window=args.window, span=getattr(args, "span", None),
                         tol_deg=getattr(args, "tol_deg", None))
     except AnalyzeError as exc:
-        print(f"capsule-fem analyze: error: {exc}", file=sys.stderr)
+        msg = str(exc)
+        if exc.parameter:   # the library names its parameter; the user typed the option
+            msg = msg.replace(exc.parameter, "--" + exc.parameter.replace("_", "-"), 1)
+        print(f"capsule-fem analyze: error: {msg}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    dest = Path(args.json) if args.json else run_dir / "analysis.json"
+    dest = Path(args.json) if args.json else run_dir / ANALYSIS
     try:
         write_json_atomic(dest, a)
     except OSError as exc:

@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from capsule_fem.rundir.names import VTK_DIR
+
 os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
 __all__ = ["VIEWS", "render_mesh", "snapshot", "Renderer", "check_renderer", "RendererUnavailable"]
@@ -227,7 +229,7 @@ def snapshot(run_dir, file, view="side", scalars=None, time=None, **options):
     """
     from capsule_fem.rundir.vtk import read_series
 
-    vtk_dir = Path(run_dir) / "vtk"
+    vtk_dir = Path(run_dir) / VTK_DIR
     frames = read_series(vtk_dir / "capsule.pvd")
     if not frames:
         raise FileNotFoundError(f"{vtk_dir / 'capsule.pvd'} lists no frames")

@@ -42,6 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
+from capsule_fem.rundir.names import VTK_DIR
+
 from . import render
 
 __all__ = ["Frame", "COLOR_BY", "COLORBAR_WIDTH", "colorbar_strip", "MissingArrayError", "load_frames", "select_frames",
@@ -83,7 +85,7 @@ def load_frames(run_dir) -> list[Frame]:
     """
     from capsule_fem.rundir.vtk import read_series
 
-    vtk = Path(run_dir) / "vtk"
+    vtk = Path(run_dir) / VTK_DIR
     pvd = vtk / "capsule.pvd"
     if not pvd.exists():
         raise FileNotFoundError(f"{pvd} not found (no VTK output in this run directory)")

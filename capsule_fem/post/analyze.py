@@ -22,7 +22,12 @@ REQUIRED = ("t", "theta_deg", "phi_deg")
 
 
 class AnalyzeError(ValueError):
-    """The run directory cannot be analysed (missing or unreadable diagnostics)."""
+    """The run directory cannot be analysed (missing or unreadable diagnostics), or an
+    argument is out of range (``parameter`` names it, else None)."""
+
+    def __init__(self, message: str, parameter: str | None = None):
+        super().__init__(message)
+        self.parameter = parameter
 
 
 def _load(run_dir: Path) -> dict:
@@ -61,11 +66,11 @@ def analyze_run(run_dir, window=50.0, span=None, tol_deg=None) -> dict:
     from .rheology import rheology_averages
 
     run_dir = Path(run_dir)
-    for name, v in (("--window", window), ("--span", span), ("--tol-deg", tol_deg)):
-        if v is None and name != "--window":
+    for name, v in (("window", window), ("span", span), ("tol_deg", tol_deg)):
+        if v is None and name != "window":
             continue
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-            raise AnalyzeError(f"{name} must be a finite number > 0, got {v!r}")
+            raise AnalyzeError(f"{name} must be a finite number > 0, got {v!r}", parameter=name)
     d = _load(run_dir)
     th = OrbitThresholds()
     if span is not None:

@@ -10,6 +10,8 @@
     DIR/last_good.npz       only after an InstabilityError: the last good state
     DIR/summary.json        at the end of a completed run
     DIR/.lock               the advisory lock of the run using DIR (holds its pid)
+    DIR/analysis.json       written by ``capsule-fem analyze`` (and by a sweep for each run)
+    DIR/sweep_run.json      a sweep's record of its attempts at this run
 """
 from __future__ import annotations
 
@@ -20,6 +22,8 @@ LAST_GOOD = "last_good.npz"
 SUMMARY = "summary.json"
 VTK_DIR = "vtk"
 LOCK = ".lock"
+ANALYSIS = "analysis.json"    # written by capsule-fem analyze (and by sweeps)
+SWEEP_STATUS = "sweep_run.json"  # a sweep's record of its attempts at the run
 CAPSULE_SERIES = "capsule"      # vtk/capsule.pvd
 MARKER_SERIES = "markers"       # vtk/markers.pvd
 
@@ -27,4 +31,4 @@ MARKER_SERIES = "markers"       # vtk/markers.pvd
 RUN_FILES = (SCENE, DIAGNOSTICS, CHECKPOINT, LAST_GOOD, SUMMARY, VTK_DIR)
 
 __all__ = ["SCENE", "DIAGNOSTICS", "CHECKPOINT", "LAST_GOOD", "SUMMARY", "VTK_DIR", "LOCK",
-           "CAPSULE_SERIES", "MARKER_SERIES", "RUN_FILES"]
+           "ANALYSIS", "SWEEP_STATUS", "CAPSULE_SERIES", "MARKER_SERIES", "RUN_FILES"]

@@ -32,6 +32,7 @@ import math
 from pathlib import Path
 
 from capsule_fem.rundir.atomic import atomic_file
+from capsule_fem.rundir.names import ANALYSIS, CHECKPOINT, DIAGNOSTICS, SUMMARY
 
 from .task import _analyze, read_status, run_finished
 
@@ -77,7 +78,7 @@ def _num(v):
 
 def _fresh_analysis(run_dir: Path, refresh: bool):
     """analysis.json if it is at least as new as the diagnostics (recomputed if ``refresh``)."""
-    a_path, d_path = run_dir / "analysis.json", run_dir / "diagnostics.h5"
+    a_path, d_path = run_dir / ANALYSIS, run_dir / DIAGNOSTICS
     stale = (not a_path.is_file() or (d_path.is_file()
                                       and a_path.stat().st_mtime < d_path.stat().st_mtime))
     if stale and refresh and d_path.is_file():
@@ -93,13 +94,13 @@ def _disk_status(run_dir: Path, t_end: float):
         return "completed", summary, st
     s = st.get("status")
     if s in ("unstable", "failed", "skipped"):
-        return s, _read_json(run_dir / "summary.json"), st
-    started = (run_dir / "checkpoint.npz").is_file() or bool(st.get("attempts"))
+        return s, _read_json(run_dir / SUMMARY), st
+    started = (run_dir / CHECKPOINT).is_file() or bool(st.get("attempts"))
     return ("incomplete" if started else "pending"), None, st
 
 
 def _wall_from_checkpoint(run_dir: Path):
-    ck = run_dir / "checkpoint.npz"
+    ck = run_dir / CHECKPOINT
     if not ck.is_file():
         return _NAN, _NAN, _NAN
     from capsule_fem.rundir.checkpoint import CheckpointError, load_checkpoint

@@ -31,10 +31,12 @@ import time
 import traceback
 from pathlib import Path
 
+from capsule_fem.rundir.names import ANALYSIS, CHECKPOINT, SUMMARY, SWEEP_STATUS
+
 __all__ = ["execute_run", "run_finished", "read_status", "write_status", "supports_continuation",
            "STATUS_FILE", "TOPIC", "T_END_RTOL"]
 
-STATUS_FILE = "sweep_run.json"
+STATUS_FILE = SWEEP_STATUS
 TOPIC = "capsule-fem-sweep"
 # t_final >= t_end within this relative tolerance counts as finished (the runner lands
 # exactly on t_end; the tolerance only absorbs float64 round-off of the time sum)
@@ -57,7 +59,7 @@ def _read_json(path: Path):
 
 def run_finished(run_dir, t_end: float):
     """The run's summary dict if it has reached ``t_end``, else None."""
-    s = _read_json(Path(run_dir) / "summary.json")
+    s = _read_json(Path(run_dir) / SUMMARY)
     if not isinstance(s, dict) or s.get("t_final") is None:
         return None
     return s if s["t_final"] >= t_end * (1 - T_END_RTOL) else None
@@ -99,13 +101,11 @@ def _set_threads(n: int) -> int:
 
 def _analyze(run_dir: Path):
     """Write RUN_DIR/analysis.json; returns None or the reason it could not."""
-    try:
-        from capsule_fem.post.analyze import analyze_run
-    except ImportError:
-        return "capsule_fem.cli.analyze is not available"
+    from capsule_fem.post.analyze import analyze_run
     from capsule_fem.rundir.atomic import write_json_atomic
+
     try:
-        write_json_atomic(run_dir / "analysis.json", analyze_run(run_dir))
+        write_json_atomic(run_dir / ANALYSIS, analyze_run(run_dir))
     except Exception as exc:  # analysis is a convenience: never fail a finished run over it
         return f"{type(exc).__name__}: {exc}"
     return None
@@ -156,7 +156,7 @@ def execute_run(spec: dict, prev: dict | None = None) -> dict:
 
     threads = _set_threads(spec.get("threads_per_run", 1))
     run_dir.mkdir(parents=True, exist_ok=True)
-    ck = run_dir / "checkpoint.npz"
+    ck = run_dir / CHECKPOINT
     mode, t_start = "fresh", 0.0
     if ck.is_file():
         try:
