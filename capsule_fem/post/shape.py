@@ -215,6 +215,8 @@ def particle_stress(points, triangles, load_on_fluid, velocity, viscosity_ratio,
         discrete load has a small net force (for a force-free load any origin gives
         the same tensor).
 
+    Notes
+    -----
     Discretisation: Delta f and x are both linear on each flat triangle, so
     ``Int f x^T dS`` is integrated exactly with the P1 mass matrix
     ``M_ab = A (1 + delta_ab) / 12``, i.e. ``A/12 [sum_a f_a x_a^T + (sum f)(sum x)^T]``;
