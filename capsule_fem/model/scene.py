@@ -23,7 +23,7 @@ of docs/reports/performance.md, section 5 (benchmarks/accuracy.py):
     draft      mesh_level 2, dt_factor 0.05  (a factor 2.3 below the level-2 stability
                                               limit 0.113-0.135 of docs/reports/stability.md; its time
                                               error is < 1 % of the level-2 spatial error)
-    paper      mesh_level 2, dt_factor 0.02  (the paper's resolution: today's defaults)
+    paper      mesh_level 2, dt_factor 0.02  (the paper's resolution: the defaults)
     converged  mesh_level 3, dt_factor 0.02
 
 A mesh file named in ``capsule.shape`` is resolved relative to the scene file's
