@@ -40,6 +40,7 @@ nav:
   - Guide:
       - guide/index.md
       - guide/getting-started.md
+      - guide/tutorial.md
       - guide/scenes.md
       - guide/scene-keys.md
       - guide/outputs.md
