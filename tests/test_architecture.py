@@ -29,7 +29,8 @@ LAYERS = {
     "model": 3, "pictures": 3,
     "run": 4,
     "sweep": 5,
-    "cli": 6,
+    "drift": 6,
+    "cli": 7,
 }
 PRIVATE_KERNELS = ("_kernels", "_fmm")
 

@@ -83,7 +83,8 @@ COMMANDS = [add_run,
             _lazy("analyze", "add_analyze_parser"),
             _lazy("pictures", "add_render_parser"),
             _lazy("pictures", "add_plot_parser"),
-            _lazy("sweep", "add_sweep_parser")]
+            _lazy("sweep", "add_sweep_parser"),
+            _lazy("drift", "add_drift_parser")]
 
 
 def build_parser() -> argparse.ArgumentParser:
