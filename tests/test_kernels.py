@@ -142,7 +142,7 @@ def reference_double_layer(x, tris, q):
 def test_numba_quadrature_matches_numpy_reference(level, shape):
     mesh = icosphere(level) if shape == "sphere" else spheroid(2.0, level)
     x = mesh.points
-    assert StokesSolver(mesh)._gn[0].size == 2   # the reference below uses the default orders
+    assert StokesSolver(mesh)._near.gu.size == 2   # the reference below uses the default orders
     # a non-trivial, non-symmetric density on a slightly jittered mesh
     x = x + 0.02 * RNG.normal(size=x.shape)
     f = np.sin(3 * x[:, [1, 2, 0]]) + RNG.normal(size=x.shape)
@@ -175,8 +175,8 @@ def test_duffy_rule_integrates_inverse_distance_exactly():
             f = np.zeros((4, 3))
             f[:, k] = 1.0
             out = np.zeros((4, 3))
-            bk.stokeslet_self_correction(x, tris, ptr, np.array([0]), np.array([0]), f, f,
-                                         np.zeros(4), gv, gw, out)
+            rule = bk.SelfRule(ptr, np.array([0]), np.array([0]), gv, gw)
+            bk.stokeslet_self_correction(x, tris, rule, f, f, np.zeros(4), out)
             # add back the vertex-rule part that the correction subtracts
             area = 0.5
             for j in (1, 2):
@@ -214,8 +214,7 @@ def test_fused_single_layer_equals_its_parts(field, near_rings):
     sn = np.zeros_like(x)
     bk.stokeslet_sum(x, w[:, None] * nu, sn)
     out -= c[:, None] * sn
-    ptr, rt, rc = s._ring
-    bk.stokeslet_self_correction(x, mesh.triangles, ptr, rt, rc, f, nu, c, *s._gs, out)
-    bk.near_points(x, mesh.triangles, f, nu, *s._gn, *s._near[7:])
-    bk.near_correction(x, *s._near, len(s._gn[0]) ** 2, f, nu, c, out)
+    bk.stokeslet_self_correction(x, mesh.triangles, s._self_rule, f, nu, c, out)
+    bk.near_points(x, mesh.triangles, f, nu, s._near)
+    bk.near_correction(x, s._near, f, nu, c, out)
     assert np.abs(fused - out).max() < 1e-12 * np.abs(out).max()

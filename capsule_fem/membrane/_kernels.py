@@ -10,18 +10,75 @@ Law codes (see :mod:`capsule_fem.membrane.laws`): 0 Skalak (params[0] = C), 1 ne
 2 constant tension (params[0] = tension).
 
 ``parallel=True`` is not used: the triangle loops scatter-add into nodal arrays, which
-would race under ``prange`` without a triangle colouring, and the serial kernels
-already take ~10-30 us at 162 nodes (benchmarks/membrane.py); a parallel variant was
-not measured.
+would race under ``prange`` without a triangle colouring (benchmarks/membrane.py times
+the serial kernels; a parallel variant was not measured).
+
+Arguments are grouped by concern in named tuples (Numba passes them as heterogeneous
+tuples): :class:`Reference` (connectivity and reference state), :class:`LawParams`,
+:class:`CurvatureArrays` (the Meyer geometry), :class:`BendingWork` (bending modulus, load
+kind, c0 and work arrays; ``None`` when there is no bending, which Numba compiles
+separately) and :class:`Loads` (the outputs).
 """
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from capsule_fem.mesh.primitives import triangle_cross
+
+
+class Reference(NamedTuple):
+    """The stress-free reference surface: triangles tri (M, 3) (outward CCW), areas area0 (M,)
+    and reference P1 gradients grad0 (M, 3, 2) in each triangle's in-plane frame."""
+    tri: np.ndarray
+    area0: np.ndarray
+    grad0: np.ndarray
+
+
+class LawParams(NamedTuple):
+    """The constitutive law: code (0 Skalak, 1 neo-Hookean, 2 constant tension) and params."""
+    code: int
+    params: np.ndarray
+
+
+class CurvatureArrays(NamedTuple):
+    """Meyer discrete geometry of one configuration (see :func:`curvature_geometry`): cot
+    (M, 3), mixed_area (N,), lap (N, 3), normal (N, 3), normal_length (N,), deficit (N,),
+    twoH (N,), gauss (N,)."""
+    cot: np.ndarray
+    mixed_area: np.ndarray
+    lap: np.ndarray
+    normal: np.ndarray
+    normal_length: np.ndarray
+    deficit: np.ndarray
+    twoH: np.ndarray
+    gauss: np.ndarray
+
+
+class BendingWork(NamedTuple):
+    """The bending term: modulus kb, load kind (1 pointwise, 2 variational, 3 balanced; see
+    :func:`membrane_force_density`), spontaneous curvature c0 (N,), the curvature arrays geo
+    and work arrays phi, lphi, beta (N,), wn, vn (N, 3)."""
+    kb: float
+    kind: int
+    c0: np.ndarray
+    geo: CurvatureArrays
+    phi: np.ndarray
+    lphi: np.ndarray
+    wn: np.ndarray
+    vn: np.ndarray
+    beta: np.ndarray
+
+
+class Loads(NamedTuple):
+    """Outputs of :func:`membrane_force_density`: nodal forces force (N, 3), lumped current
+    P1 areas lumped (N,) and the force density density (N, 3)."""
+    force: np.ndarray
+    lumped: np.ndarray
+    density: np.ndarray
 
 
 @njit(cache=True, inline="always")
@@ -48,13 +105,19 @@ def _deformation_gradient(x, grad0, t, i0, i1, i2):
 
 
 @njit(cache=True)
-def shear_forces(x, tri, area0, grad0, code, params, force, lumped):
-    """Elastic nodal forces -dE/dx (N, 3) and lumped P1 current areas (N,), overwritten.
+def shear_forces(x, ref, law, force, lumped):
+    """Elastic nodal forces -dE/dx (N, 3) and lumped P1 current areas (N,), overwritten
+    (ref: :class:`Reference`, law: :class:`LawParams`).
 
     Per triangle, with the reference gradients b_a = grad0[t, a] (in-plane frame):
     F = sum_a x_a b_a^T (3x2), C = F^T F, I1 = tr C - 2, I2 = det C - 1,
     P = 2 F (W1 1 + W2 adj C), f_a = -A0 P b_a.  The current area is J A0, J = sqrt(det C).
     """
+    tri = ref.tri
+    area0 = ref.area0
+    grad0 = ref.grad0
+    code = law.code
+    params = law.params
     n = x.shape[0]
     for i in range(n):
         force[i, 0] = 0.0
@@ -120,8 +183,10 @@ def lumped_areas(x, tri, lumped):
 
 
 @njit(cache=True)
-def curvature_geometry(x, tri, cot, amix, lap, nrm, nlen, deficit, zi, wrap):
-    """Meyer et al. (2003) discrete operators on the current surface, all overwritten.
+def curvature_geometry(x, tri, geo, zi, wrap):
+    """Meyer et al. (2003) discrete operators on the current surface, written to the
+    :class:`CurvatureArrays` geo (below amix = geo.mixed_area, nrm = geo.normal, nlen =
+    geo.normal_length), all overwritten.
 
     cot (M, 3): cotangent of the angle at each corner.
     amix (N,): mixed Voronoi area of each node.
@@ -131,6 +196,12 @@ def curvature_geometry(x, tri, cot, amix, lap, nrm, nlen, deficit, zi, wrap):
     deficit (N,): angle deficit 2 pi - sum of corner angles.
     zi, wrap (N,): scratch (imaginary part of the angle product, number of wraps).
     """
+    cot = geo.cot
+    amix = geo.mixed_area
+    lap = geo.lap
+    nrm = geo.normal
+    nlen = geo.normal_length
+    deficit = geo.deficit
     n = x.shape[0]
     for i in range(n):
         amix[i] = 0.0
@@ -243,19 +314,32 @@ def curvature_geometry(x, tri, cot, amix, lap, nrm, nlen, deficit, zi, wrap):
 
 
 @njit(cache=True)
-def curvatures(x, tri, cot, amix, lap, nrm, nlen, deficit, twoH, gauss):
-    """Mean curvature 2H = (Delta_s x) . n and Gaussian curvature (angle deficit / A_mixed)."""
-    curvature_geometry(x, tri, cot, amix, lap, nrm, nlen, deficit, twoH, gauss)  # 2H, K: scratch
+def curvatures(x, tri, geo):
+    """Mean curvature 2H = (Delta_s x) . n and Gaussian curvature (angle deficit / A_mixed),
+    with the rest of the :class:`CurvatureArrays` geo."""
+    twoH = geo.twoH
+    gauss = geo.gauss
+    lap = geo.lap
+    nrm = geo.normal
+    amix = geo.mixed_area
+    deficit = geo.deficit
+    curvature_geometry(x, tri, geo, twoH, gauss)  # 2H, K: scratch
     for i in range(x.shape[0]):
         twoH[i] = (lap[i, 0] * nrm[i, 0] + lap[i, 1] * nrm[i, 1] + lap[i, 2] * nrm[i, 2]) / amix[i]
         gauss[i] = deficit[i] / amix[i]
 
 
 @njit(cache=True)
-def bending_energy(x, tri, kb, c0, cot, amix, lap, nrm, nlen, deficit, twoH, gauss):
+def bending_energy(x, tri, bend):
     """kb/2 sum_i A_i (2H_i + c0_i)^2 (mixed areas A_i): the energy bending_forces returns,
-    by the same arithmetic, without the forces (for diagnostics)."""
-    curvatures(x, tri, cot, amix, lap, nrm, nlen, deficit, twoH, gauss)
+    by the same arithmetic, without the forces (for diagnostics; bend: :class:`BendingWork`,
+    its curvature arrays overwritten)."""
+    kb = bend.kb
+    c0 = bend.c0
+    geo = bend.geo
+    twoH = geo.twoH
+    amix = geo.mixed_area
+    curvatures(x, tri, geo)
     energy = 0.0
     for i in range(x.shape[0]):
         phi = twoH[i] + c0[i]
@@ -278,16 +362,26 @@ def triangle_invariants(x, tri, grad0, I1, I2):
 
 
 @njit(cache=True)
-def bending_forces(x, tri, kb, c0, weight, force, cot, amix, lap, nrm, nlen, deficit, twoH, gauss,
-                   phi, lphi):
-    """ADD the Helfrich bending nodal forces to ``force`` (N, 3); return the bending energy.
+def bending_forces(x, tri, bend, weight, force):
+    """ADD the Helfrich bending nodal forces to ``force`` (N, 3); return the bending energy
+    (bend: :class:`BendingWork`; its curvature arrays, phi and lphi overwritten).
 
     phi = 2H + c0; nodal force = weight_i f_i with the pointwise load (see bending.py)
     f_i = -kb [Delta_s phi + phi (2H^2 - 2K - c0 H)] n_i; ``weight`` is the lumped P1
     area, so that force / lumped area is the Meyer load itself.
     Energy = kb/2 sum_i A_i phi_i^2 with the mixed areas A_i.
     """
-    curvatures(x, tri, cot, amix, lap, nrm, nlen, deficit, twoH, gauss)
+    kb = bend.kb
+    c0 = bend.c0
+    phi = bend.phi
+    lphi = bend.lphi
+    geo = bend.geo
+    cot = geo.cot
+    amix = geo.mixed_area
+    nrm = geo.normal
+    twoH = geo.twoH
+    gauss = geo.gauss
+    curvatures(x, tri, geo)
     n = x.shape[0]
     for i in range(n):
         phi[i] = twoH[i] + c0[i]
@@ -312,9 +406,9 @@ def bending_forces(x, tri, kb, c0, weight, force, cot, amix, lap, nrm, nlen, def
 
 
 @njit(cache=True)
-def bending_gradient_forces(x, tri, kb, c0, force, cot, amix, lap, nrm, nlen, deficit, twoH,
-                            gauss, phi, wn, vn, beta):
-    """ADD -grad E_h to ``force`` (N, 3) for the discrete Meyer energy; return E_h.
+def bending_gradient_forces(x, tri, bend, force):
+    """ADD -grad E_h to ``force`` (N, 3) for the discrete Meyer energy; return E_h
+    (bend: :class:`BendingWork`; its curvature arrays, phi, wn, vn, beta overwritten).
 
     E_h = kb/2 sum_i A_i (s_i / A_i + c0_i)^2 with s_i = lap_i . n_i (= A_i 2H_i), A_i the
     mixed Voronoi area, n_i = N_i / |N_i|.  With phi_i = 2H_i + c0_i, w_i = kb phi_i,
@@ -325,7 +419,20 @@ def bending_gradient_forces(x, tri, kb, c0, force, cot, amix, lap, nrm, nlen, de
     (cotangents, edge vectors, the cross product c_t), differentiated here by hand.
     Work arrays: wn (N, 3) = w_i n_i, vn (N, 3) = w_i v_i, beta (N,).
     """
-    curvatures(x, tri, cot, amix, lap, nrm, nlen, deficit, twoH, gauss)
+    kb = bend.kb
+    c0 = bend.c0
+    phi = bend.phi
+    wn = bend.wn
+    vn = bend.vn
+    beta = bend.beta
+    geo = bend.geo
+    cot = geo.cot
+    amix = geo.mixed_area
+    lap = geo.lap
+    nrm = geo.normal
+    nlen = geo.normal_length
+    twoH = geo.twoH
+    curvatures(x, tri, geo)
     n = x.shape[0]
     energy = 0.0
     for i in range(n):
@@ -516,26 +623,28 @@ def remove_rigid_load(x, force):
 
 
 @njit(cache=True)
-def membrane_force_density(x, tri, area0, grad0, code, params, kb, bending_kind, c0, density,
-                           force, lumped, cot, amix, lap, nrm, nlen, deficit, twoH, gauss, phi,
-                           lphi, wn, vn, beta):
-    """Fused entry point of the time loop: shear (+ bending) nodal forces into ``force``
-    and the force density force / lumped P1 area into ``density``.
+def membrane_force_density(x, ref, law, bending, out):
+    """Fused entry point of the time loop: shear (+ bending) nodal forces into out.force
+    and the force density force / lumped P1 area into out.density (out: :class:`Loads`;
+    ref: :class:`Reference`, law: :class:`LawParams`).
 
-    bending_kind: 0 none, 1 pointwise Meyer load (:func:`bending_forces`),
+    bending: None (no bending: Numba compiles this kernel without the bending code) or a
+    :class:`BendingWork` whose kind is 1 pointwise Meyer load (:func:`bending_forces`),
     2 exact gradient of the discrete energy (:func:`bending_gradient_forces`),
     3 the pointwise load with its net force and torque removed (:func:`remove_rigid_load`;
     the shear forces are balanced already, so only the bending load's error is removed).
     """
-    shear_forces(x, tri, area0, grad0, code, params, force, lumped)
-    if bending_kind == 1 or bending_kind == 3:
-        bending_forces(x, tri, kb, c0, lumped, force, cot, amix, lap, nrm, nlen, deficit, twoH,
-                       gauss, phi, lphi)
-        if bending_kind == 3:
-            remove_rigid_load(x, force)
-    elif bending_kind == 2:
-        bending_gradient_forces(x, tri, kb, c0, force, cot, amix, lap, nrm, nlen, deficit, twoH,
-                                gauss, phi, wn, vn, beta)
+    force = out.force
+    lumped = out.lumped
+    density = out.density
+    shear_forces(x, ref, law, force, lumped)
+    if bending is not None:
+        if bending.kind == 1 or bending.kind == 3:
+            bending_forces(x, ref.tri, bending, lumped, force)
+            if bending.kind == 3:
+                remove_rigid_load(x, force)
+        elif bending.kind == 2:
+            bending_gradient_forces(x, ref.tri, bending, force)
     for i in range(x.shape[0]):
         inv = 1.0 / lumped[i]
         density[i, 0] = force[i, 0] * inv

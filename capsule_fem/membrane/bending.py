@@ -73,6 +73,9 @@ class Curvatures:
         self.deficit = np.empty(n_points)      # angle deficit
         self.twoH = np.empty(n_points)         # 2H (sphere: -2/R)
         self.gauss = np.empty(n_points)        # K
+        # the same arrays as the kernels' argument group
+        self.arrays = _k.CurvatureArrays(self.cot, self.mixed_area, self.lap, self.normal,
+                                         self.normal_length, self.deficit, self.twoH, self.gauss)
 
     @property
     def mean(self):
@@ -84,8 +87,7 @@ def discrete_curvatures(points, triangles) -> Curvatures:
     x = np.ascontiguousarray(points, float)
     t = np.ascontiguousarray(triangles, np.int64)
     c = Curvatures(x.shape[0], t.shape[0])
-    _k.curvatures(x, t, c.cot, c.mixed_area, c.lap, c.normal, c.normal_length, c.deficit, c.twoH,
-                  c.gauss)
+    _k.curvatures(x, t, c.arrays)
     return c
 
 
@@ -106,7 +108,7 @@ class Helfrich:
     gradient -dE_h/dx of the same discrete energy E_h (Numba, hand-differentiated;
     conserves net force and torque to round-off and is energy-consistent, but is noisier
     pointwise at the 12 valence-5 nodes of an icosphere mesh, e.g. +25% normal load
-    there on the c0 = 1 sphere, and costs ~2.4x the pointwise load).
+    there on the c0 = 1 sphere).
 
     Why "balanced" is the default: a free capsule must feel no net force or torque from
     its own membrane.  The raw pointwise load with c0 = "rest" carries up to ~2 % of
@@ -132,37 +134,35 @@ class Helfrich:
         self.wn = np.empty((n, 3))
         self.vn = np.empty((n, 3))
         self.beta = np.empty(n)
+        self._ws = _k.BendingWork(self.bending_modulus, self.kind, self.c0, self.work.arrays,
+                                  self.phi, self.lphi, self.wn, self.vn, self.beta)
 
     def workspace(self):
-        """The work arrays in the order of the fused kernel's signature."""
-        w = self.work
-        return (w.cot, w.mixed_area, w.lap, w.normal, w.normal_length, w.deficit, w.twoH, w.gauss,
-                self.phi, self.lphi, self.wn, self.vn, self.beta)
+        """The bending argument group of the membrane kernels (``_kernels.BendingWork``:
+        modulus, load kind, c0 and the work arrays above)."""
+        return self._ws
 
     def energy(self, x):
         """The bending energy kb/2 sum_i A_i (2H_i + c0_i)^2 of configuration x (G a^2), the
         value :meth:`add_forces` returns, without computing the forces."""
-        ws = self.workspace()
         return float(_k.bending_energy(np.ascontiguousarray(x, dtype=np.float64), self.triangles,
-                                       self.bending_modulus, self.c0, *ws[:8]))
+                                       self._ws))
 
     def add_forces(self, x, force, lumped):
         """Add the nodal bending forces to ``force`` (N, 3); return the bending energy.
 
         ``lumped``: lumped P1 areas of the current configuration (quadrature weights of
         the pointwise load)."""
-        ws = self.workspace()
+        ws = self._ws
         if self.kind == 3:
             fb = np.zeros_like(force)
-            e = _k.bending_forces(x, self.triangles, self.bending_modulus, self.c0, lumped, fb, *ws[:10])
+            e = _k.bending_forces(x, self.triangles, ws, lumped, fb)
             _k.remove_rigid_load(np.ascontiguousarray(x, dtype=np.float64), fb)
             force += fb
             return e
         if self.kind == 1:
-            return _k.bending_forces(x, self.triangles, self.bending_modulus, self.c0, lumped, force,
-                                     *ws[:10])
-        return _k.bending_gradient_forces(x, self.triangles, self.bending_modulus, self.c0, force,
-                                          *ws[:9], *ws[10:])
+            return _k.bending_forces(x, self.triangles, ws, lumped, force)
+        return _k.bending_gradient_forces(x, self.triangles, ws, force)
 
 
 def spontaneous_curvature_field(reference_points, triangles, spontaneous_curvature):

@@ -64,31 +64,25 @@ class Membrane:
         self._ref = ref
         self._area0 = ref.area0
         self._grad0 = ref.grad0
-        self._code = np.int64(law.kernel_code)
-        self._params = np.ascontiguousarray(law.kernel_params, float)
         self._force = np.empty((n, 3))
         self._density = np.empty((n, 3))
         self._lumped = np.empty(n)
+        # the fused kernel's argument groups (membrane._kernels)
+        self._reference = _k.Reference(self.triangles, ref.area0, ref.grad0)
+        self._law = _k.LawParams(np.int64(law.kernel_code), np.ascontiguousarray(law.kernel_params, float))
+        self._loads = _k.Loads(self._force, self._lumped, self._density)
         if kb > 0:
             self.bending = Helfrich(self.points0, self.triangles, kb, spontaneous_curvature,
                                     bending_force)
-            self._c0 = self.bending.c0
-            self._kind = np.int64(self.bending.kind)
-            self._ws = self.bending.workspace()
+            self._bending_work = self.bending.workspace()
         else:
             self.bending = None
-            self._c0 = np.zeros(n)
-            self._kind = np.int64(0)
-            # unused 1-element work arrays keep the fused kernel's signature fixed
-            self._ws = (np.empty((1, 3)), np.empty(1), np.empty((1, 3)), np.empty((1, 3)),
-                        np.empty(1), np.empty(1), np.empty(1), np.empty(1), np.empty(1), np.empty(1),
-                        np.empty((1, 3)), np.empty((1, 3)), np.empty(1))
-        self._args_tail = (self._density, self._force, self._lumped) + self._ws
+            self._bending_work = None   # the kernel is compiled without bending for None
 
     @property
     def spontaneous_curvature(self):
         """c0 at the nodes (N,), or None without bending."""
-        return None if self.bending is None else self._c0
+        return None if self.bending is None else self.bending.c0
 
     def _x(self, points):
         x = np.asarray(points, dtype=np.float64)
@@ -102,9 +96,8 @@ class Membrane:
 
         Returns a new array, or fills and returns ``out`` (N, 3) when given.
         """
-        _k.membrane_force_density(self._x(points), self.triangles, self._area0, self._grad0,
-                                  self._code, self._params, self.bending_modulus, self._kind,
-                                  self._c0, *self._args_tail)
+        _k.membrane_force_density(self._x(points), self._reference, self._law, self._bending_work,
+                                  self._loads)
         if out is not None:
             out[...] = self._density
             return out
@@ -131,7 +124,7 @@ class Membrane:
         if self.bending is not None:
             if self.bending.kind != 1:
                 raise NotImplementedError("the skfem oracle covers the pointwise bending load only")
-            fb, _ = reference_bending(x, self.triangles, self.bending_modulus, self._c0)
+            fb, _ = reference_bending(x, self.triangles, self.bending_modulus, self.bending.c0)
             f += fb
         return f
 

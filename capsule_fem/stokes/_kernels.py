@@ -39,6 +39,8 @@ Quadrature (the "point sum + local correction" split):
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit, prange
 
@@ -47,6 +49,82 @@ from capsule_fem.mesh.primitives import triangle_cross
 from .greens import stokeslet_dot
 
 FOUR_PI = 4.0 * np.pi
+
+
+# ---------------------------------------------------------------------------------------------
+# argument groups: named tuples of arrays (Numba passes them as heterogeneous tuples), one per
+# concern, built once by the solver (Surface once per call: its points change)
+# ---------------------------------------------------------------------------------------------
+class Surface(NamedTuple):
+    """The P1 surface of one call: points x (N, 3), triangles tris (M, 3) (outward CCW) and
+    their nodal geometry (:func:`nodal_geometry`): lumped areas w (N,), area vectors a (N, 3)."""
+    x: np.ndarray
+    tris: np.ndarray
+    w: np.ndarray
+    a: np.ndarray
+
+
+class SelfRule(NamedTuple):
+    """The target's own triangles and their rule: CSR (ptr (N+1,), tri, corner) of the
+    triangles around each node and the corner (0, 1, 2) the node occupies
+    (:func:`capsule_fem.mesh.topology.vertex_rings`); gv, gw the Gauss-Legendre nodes and
+    weights on [0, 1] of the 1-D Duffy integral."""
+    ptr: np.ndarray
+    tri: np.ndarray
+    corner: np.ndarray
+    gv: np.ndarray
+    gw: np.ndarray
+
+
+class NearRule(NamedTuple):
+    """Near-field quadrature tables of the single layer (see :func:`_near_target`).
+
+    ptr (N+1,), tc (K,): CSR of each node's near triangles as 3 t + c; slot (K, 3),
+    node_ptr (N+1,), node (L,), ring1 (L,): the merged vertex-rule subtraction
+    (:func:`capsule_fem.mesh.topology.near_nodes`); gu, gw: the Gauss-Legendre rule on [0, 1]
+    of the conical product; filled per call: wsub (N, max L_i) scratch, area3 (M,) and
+    points (3 M nq^2, 9) (:func:`near_points`; 0 rows without near triangles)."""
+    ptr: np.ndarray
+    tc: np.ndarray
+    slot: np.ndarray
+    node_ptr: np.ndarray
+    node: np.ndarray
+    ring1: np.ndarray
+    wsub: np.ndarray
+    area3: np.ndarray
+    points: np.ndarray
+    gu: np.ndarray
+    gw: np.ndarray
+
+
+class PointSkip(NamedTuple):
+    """Nodes the fused single layer's point sum leaves out for each target, CSR (ptr (N+1,),
+    node, sorted per target): the target and, when ring_skipped, its 1-ring neighbours."""
+    ptr: np.ndarray
+    node: np.ndarray
+    ring_skipped: bool
+
+
+class NormalLoad(NamedTuple):
+    """Normal-load subtraction of the single layer: kind 0 none, 1 unit, 2 lumped nodal normal
+    field (:func:`normal_field`); nu (N, 3) and c (N,) its work arrays, written by
+    :func:`single_layer` (the field and c_i = normal_load(f, nu))."""
+    kind: int
+    nu: np.ndarray
+    c: np.ndarray
+
+
+class DeflatedOperator(NamedTuple):
+    """The Wielandt-deflated second-kind operator (see :func:`deflated_operator`): points x
+    (N, 3), area vectors a3 (N, 3) and the same flat a (3N,), unit vertex normals nv (3N,),
+    nodal weights w (N,), orthonormal rigid modes V (3N, 6), kappa = (1 - lambda)/(1 + lambda)."""
+    x: np.ndarray
+    a3: np.ndarray
+    a: np.ndarray
+    nv: np.ndarray
+    w: np.ndarray
+    V: np.ndarray
+    kappa: float
 
 
 @njit(cache=True)
@@ -138,10 +216,15 @@ def stresslet_matrix(x, a, mat):
 
 
 @njit(cache=True)
-def _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, nu, ci, gv, gw, vertex_rule):
+def _self_target(i, x, tris, rule, f, nu, ci, vertex_rule):
     """Self-triangle correction of node i for the density f - ci nu (see
     stokeslet_self_correction); vertex_rule = False leaves out the vertex-rule subtraction
     (the fused single layer, whose point sum skips the target's 1-ring instead)."""
+    ptr = rule.ptr
+    ring_tri = rule.tri
+    ring_corner = rule.corner
+    gv = rule.gv
+    gw = rule.gw
     nq = gv.shape[0]
     s0 = 0.0; s1 = 0.0; s2 = 0.0
     # density at the target vertex (its normal part is removed when ci is the target's
@@ -180,31 +263,35 @@ def _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, nu, ci, gv, gw, vert
 
 
 @njit(cache=True, parallel=True)
-def stokeslet_self_correction(x, tris, ptr, ring_tri, ring_corner, f, nu, c, gv, gw, out):
+def stokeslet_self_correction(x, tris, rule, f, nu, c, out):
     """out_i += sum over triangles t containing node i of
     [Duffy-rule Int_t G(x - x_i) . q dS  -  vertex-rule value (A_t/3) sum_{a != i} G(x_a - x_i) . q_a],
     q = f - c_i nu the target's density (c = 0: plain f).
 
-    ptr/ring_tri/ring_corner: CSR list of the triangles around each node and the corner
-    (0, 1, 2) the node occupies.  gv, gw: Gauss-Legendre nodes and weights on [0, 1].
+    rule: :class:`SelfRule`, the CSR list of the triangles around each node with the corner
+    the node occupies, and the Gauss-Legendre nodes and weights on [0, 1].
     Duffy with the u-integral exact: Int_t G . f dS = A Int_0^1 G(d(v)) . (f_i + (1-v) f_1 + v f_2) dv,
     d(v) = (1 - v)(x_1 - x_i) + v (x_2 - x_i)  (G is homogeneous of degree -1).
     """
     for i in prange(x.shape[0]):
-        s0, s1, s2 = _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, nu, c[i], gv, gw, True)
+        s0, s1, s2 = _self_target(i, x, tris, rule, f, nu, c[i], True)
         out[i, 0] += s0; out[i, 1] += s1; out[i, 2] += s2
 
 
 @njit(cache=True, fastmath=True)
-def near_points(x, tris, f, nu, gu, gw, area3, P):
-    """Quadrature points of every (triangle, starting corner) pair for the near correction:
+def near_points(x, tris, f, nu, near):
+    """Quadrature points of every (triangle, starting corner) pair for the near correction,
+    written to near.points and near.area3 (:class:`NearRule`):
     the conical-product Gauss rule on the Duffy map from corner c, x = x_j0 + u (x_j1 - x_j0)
     + u v (x_j2 - x_j1) (j0 = tris[t, c], CCW), Jacobian 2 A u.  Row p = (3 t + c) nq^2 +
     mu nq + mv of P (3 M nq^2, 9) holds the point (columns 0-2), w_p f(x_p) (3-5) and
     w_p nu(x_p) (6-8), w_p the rule's weight times the Jacobian and f, nu the P1
     interpolants; area3[t] = A_t / 3.  These do not depend on the target, so they are made once
-    per call instead of once per (target, triangle).  Serial: O(M), ~0.02 ms or ~10 % of the
-    single layer at 162 nodes; as a prange loop of the fused kernel it cost 8 us more (1 thread)."""
+    per call instead of once per (target, triangle).  Serial: O(M)."""
+    gu = near.gu
+    gw = near.gw
+    area3 = near.area3
+    P = near.points
     nq = gu.shape[0]
     nq2 = nq * nq
     if P.shape[0] == 0:   # no near triangles (near_rings = 0)
@@ -251,9 +338,10 @@ def near_points(x, tris, f, nu, gu, gw, area3, P):
 
 
 @njit(cache=True, fastmath=True)
-def _near_target(i, x, ptr, near_tc, near_slot, nnptr, nnode, ring1, wsub, area3, P, nq2, f, nu, ci,
-                 skip_ring1):
-    """Near-triangle correction of node i for the single layer of the density f - ci nu.
+def _near_target(i, x, near, f, nu, ci, skip_ring1):
+    """Near-triangle correction of node i for the single layer of the density f - ci nu
+    (near: :class:`NearRule`; below near_tc = near.tc, near_slot = near.slot, nnptr =
+    near.node_ptr, nnode = near.node, P = near.points).
 
     near_tc[k] = 3 t + c: the k-th near triangle t of node i and the corner c nearest the
     target (chosen once by the caller), whose Duffy map from that corner gives the rule's
@@ -269,6 +357,16 @@ def _near_target(i, x, ptr, near_tc, near_slot, nnptr, nnode, ring1, wsub, area3
     triangles, so their vertex-rule weight is their whole lumped area, and the fused single
     layer leaves them out of its point sum instead).
     """
+    ptr = near.ptr
+    near_tc = near.tc
+    near_slot = near.slot
+    nnptr = near.node_ptr
+    nnode = near.node
+    ring1 = near.ring1
+    wsub = near.wsub
+    area3 = near.area3
+    P = near.points
+    nq2 = near.gu.shape[0] * near.gu.shape[0]
     s0 = 0.0; s1 = 0.0; s2 = 0.0
     xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
     m0 = nnptr[i]
@@ -298,12 +396,11 @@ def _near_target(i, x, ptr, near_tc, near_slot, nnptr, nnode, ring1, wsub, area3
 
 
 @njit(cache=True, parallel=True)
-def near_correction(x, ptr, near_tc, near_slot, nnptr, nnode, ring1, wsub, area3, P, nq2, f, nu, c, out):
+def near_correction(x, near, f, nu, c, out):
     """out_i += near-triangle correction of the single layer of f - c_i nu (see _near_target;
-    P, area3 from near_points of the same f and nu)."""
+    near.points, near.area3 from near_points of the same f and nu)."""
     for i in prange(x.shape[0]):
-        s0, s1, s2 = _near_target(i, x, ptr, near_tc, near_slot, nnptr, nnode, ring1, wsub, area3, P,
-                                  nq2, f, nu, c[i], False)
+        s0, s1, s2 = _near_target(i, x, near, f, nu, c[i], False)
         out[i, 0] += s0; out[i, 1] += s1; out[i, 2] += s2
 
 
@@ -368,26 +465,31 @@ def _point_sum(x, wf, wn, xi0, xi1, xi2, ci, j0, j1):
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def single_layer(x, w, a, f, subtract, nu, c, tris, ptr, ring_tri, ring_corner, gv, gw, nptr,
-                 near_tc, near_slot, nnptr, nnode, ring1, wsub, area3, P, gq, gqw, skip_ptr, skip,
-                 ring_skipped, out):
+def single_layer(surf, f, load, rule, near, skip, out):
     """Fused single layer at the nodes, out_i = S[f - c_i nu](x_i): point sum with weights w,
     self-triangle and near corrections, all of the target's own density f - c_i nu (one
     parallel launch; same arithmetic as stokeslet_sum + the two corrections).
 
-    subtract: 0 = plain S[f] (c = 0); 1 / 2 = normal-load subtraction with the unit / lumped
+    surf: :class:`Surface` (x, w, a current); rule: :class:`SelfRule`; near:
+    :class:`NearRule`; skip: :class:`PointSkip`.  load (:class:`NormalLoad`): kind 0 = plain
+    S[f] (c = 0); 1 / 2 = normal-load subtraction with the unit / lumped
     nodal normal field nu = normal_field(w, a) and c_i = normal_load(f, nu) (both written to
-    the work arrays nu, c).  Then out_i = S[f](x_i) - c_i S[nu](x_i), which is consistent
+    the work arrays load.nu, load.c).  Then out_i = S[f](x_i) - c_i S[nu](x_i), which is consistent
     because S[n] = 0 at the points of a closed surface (Pozrikidis 1992): the subtracted density
     has no normal part at the target, which removes the O(h) far-field vertex-rule error of the
     normal load, and a uniform normal load c nu gives exactly zero.
     """
+    x = surf.x
+    tris = surf.tris
+    w = surf.w
+    nu = load.nu
+    c = load.c
     n = x.shape[0]
-    if subtract == 0:
+    if load.kind == 0:
         c[:] = 0.0
         nu[:, :] = 0.0
     else:
-        normal_field(w, a, subtract == 1, nu)
+        normal_field(w, surf.a, load.kind == 1, nu)
         normal_load(f, nu, c)
     # pre-weighted densities: the pair loop then costs the floor's arithmetic + 3 FMAs
     wf = np.empty((n, 3))
@@ -396,28 +498,28 @@ def single_layer(x, w, a, f, subtract, nu, c, tris, ptr, ring_tri, ring_corner, 
         for k in range(3):
             wf[j, k] = w[j] * f[j, k]
             wn[j, k] = w[j] * nu[j, k]
-    if near_tc.shape[0] > 0:
-        near_points(x, tris, f, nu, gq, gqw, area3, P)
-    nq2 = gq.shape[0] * gq.shape[0]
+    if near.tc.shape[0] > 0:
+        near_points(x, tris, f, nu, near)
+    skip_ptr = skip.ptr
+    skip_node = skip.node
+    ring_skipped = skip.ring_skipped
     for i in prange(n):
         xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
         ci = c[i]
         s0 = 0.0; s1 = 0.0; s2 = 0.0
-        # point sum over the nodes not in skip[skip_ptr[i]:skip_ptr[i+1]] (sorted): the target,
+        # point sum over the nodes not in skip_node[skip_ptr[i]:skip_ptr[i+1]] (sorted): the target,
         # and with ring_skipped its 1-ring too -- the vertex rule over its self and near
         # triangles gives those nodes exactly their lumped weight, which the corrections would
         # subtract again (so they subtract nothing for them)
         start = 0
         for e in range(skip_ptr[i], skip_ptr[i + 1]):
-            t0, t1, t2 = _point_sum(x, wf, wn, xi0, xi1, xi2, ci, start, skip[e])
+            t0, t1, t2 = _point_sum(x, wf, wn, xi0, xi1, xi2, ci, start, skip_node[e])
             s0 += t0; s1 += t1; s2 += t2
-            start = skip[e] + 1
+            start = skip_node[e] + 1
         t0, t1, t2 = _point_sum(x, wf, wn, xi0, xi1, xi2, ci, start, n)
         s0 += t0; s1 += t1; s2 += t2
-        a0, a1, a2 = _self_target(i, x, tris, ptr, ring_tri, ring_corner, f, nu, ci, gv, gw,
-                                  not ring_skipped)
-        b0, b1, b2 = _near_target(i, x, nptr, near_tc, near_slot, nnptr, nnode, ring1, wsub, area3, P,
-                                  nq2, f, nu, ci, ring_skipped)
+        a0, a1, a2 = _self_target(i, x, tris, rule, f, nu, ci, not ring_skipped)
+        b0, b1, b2 = _near_target(i, x, near, f, nu, ci, ring_skipped)
         out[i, 0] = s0 + a0 + b0; out[i, 1] = s1 + a1 + b1; out[i, 2] = s2 + a2 + b2
 
 
@@ -486,9 +588,15 @@ def remove_rigid_part(w, V, wts, scale, out):
 
 
 @njit(cache=True)
-def deflated_operator(ku, u, a, nv, w, V, kappa, out):
+def deflated_operator(op, ku, u, out):
     """out = u - kappa (D u - N u + P u) with D u = ku / (4 pi) - u (ku = K[u]),
-    N u = nv (a . u) / (a . nv) (normal-mode deflation), P u = V V^T W u (rigid modes)."""
+    N u = nv (a . u) / (a . nv) (normal-mode deflation), P u = V V^T W u (rigid modes);
+    op: :class:`DeflatedOperator` (a, nv, w, V, kappa used)."""
+    a = op.a
+    nv = op.nv
+    w = op.w
+    V = op.V
+    kappa = op.kappa
     m = u.shape[0]
     au = 0.0
     an = 0.0
@@ -510,13 +618,16 @@ def deflated_operator(ku, u, a, nv, w, V, kappa, out):
 
 
 @njit(cache=True, inline="always")
-def _deflated_apply(dense, mat, x, a3, a, nv, w, V, kappa, u, ku, out):
-    """out = (I - kappa (D - N + P)) u through the dense matrix (dense) or the matrix-free
-    stresslet sum; ku is scratch (3N,).  Inlined, so that its prange loops become parallel
-    loops of the caller (calling a separately compiled parallel kernel from compiled code
-    slowed every later parallel launch ~100x under the OpenMP layer, measured)."""
+def _deflated_apply(op, mat, u, ku, out):
+    """out = (I - kappa (D - N + P)) u through the dense matrix mat of K (3N, 3N), or with
+    mat None the matrix-free stresslet sum (Numba compiles one branch per type of mat); ku is
+    scratch (3N,).  Inlined, so that its prange loops become parallel loops of the caller
+    (calling a separately compiled parallel kernel from compiled code slowed every later
+    parallel launch under the OpenMP layer)."""
+    x = op.x
+    a3 = op.a3
     n = x.shape[0]
-    if dense:
+    if mat is not None:
         m3 = mat.shape[0]
         for i in prange(m3):
             acc = 0.0
@@ -528,7 +639,7 @@ def _deflated_apply(dense, mat, x, a3, a, nv, w, V, kappa, u, ku, out):
         kq = ku.reshape((n, 3))
         for i in prange(n):
             kq[i, 0], kq[i, 1], kq[i, 2] = _stresslet_target(i, x, a3, q)
-    deflated_operator(ku, u, a, nv, w, V, kappa, out)
+    deflated_operator(op, ku, u, out)
 
 
 @njit(cache=True, inline="always")
@@ -558,10 +669,10 @@ def givens_column(H, cs, sn, g, k):
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def gmres_deflated(dense, mat, x, a3, a, nv, w, V, kappa, b, x0, tol, restart, max_iterations,
-                   sol):
+def gmres_deflated(op, mat, b, x0, tol, restart, max_iterations, sol):
     """Restarted GMRES (modified Gram-Schmidt Arnoldi, Givens rotations) on the deflated
-    second-kind operator of :func:`_deflated_apply`, all in one compiled call (the same
+    second-kind operator of :func:`_deflated_apply` (op: :class:`DeflatedOperator`; mat: the
+    dense matrix of K, or None for the matrix-free sum), all in one compiled call (the same
     algorithm as ``stokes.gmres``; it stops when the Givens residual estimate |g_k+1| of the
     Arnoldi cycle is <= tol ||b||, or when the true residual ||b - A x|| <= tol ||b|| at the
     start of a cycle -- the latter is the only check of a warm start that is already good).
@@ -577,7 +688,7 @@ def gmres_deflated(dense, mat, x, a3, a, nv, w, V, kappa, b, x0, tol, restart, m
     r = np.empty(m3)
     total = 0
     while True:
-        _deflated_apply(dense, mat, x, a3, a, nv, w, V, kappa, sol, ku, r)
+        _deflated_apply(op, mat, sol, ku, r)
         for i in range(m3):
             r[i] = b[i] - r[i]
         beta = np.sqrt(_vdot(r, r))
@@ -596,7 +707,7 @@ def gmres_deflated(dense, mat, x, a3, a, nv, w, V, kappa, b, x0, tol, restart, m
         converged = False
         for k in range(m):
             wk = Q[k + 1]
-            _deflated_apply(dense, mat, x, a3, a, nv, w, V, kappa, Q[k], ku, wk)
+            _deflated_apply(op, mat, Q[k], ku, wk)
             total += 1
             for j in range(k + 1):  # modified Gram-Schmidt
                 hj = _vdot(Q[j], wk)
@@ -628,5 +739,5 @@ def gmres_deflated(dense, mat, x, a3, a, nv, w, V, kappa, b, x0, tol, restart, m
             # |g[k+1]| is the residual norm of the updated iterate in exact arithmetic; the
             # true relative residual was 5e-9 to 9.6e-9 at tol 1e-8 in every case checked
             # (lambda 0.01 to 100, sphere and AR 2 / 5 spheroids, levels 2-3, dense and
-            # matrix-free): skip the confirming matvec, ~15 % of a lambda != 1 solve
+            # matrix-free): skip the confirming matvec
             return total

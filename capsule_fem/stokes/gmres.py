@@ -1,7 +1,7 @@
 """Restarted GMRES with a Python-callable operator (for operators that cannot be compiled
-into ``_bim_kernels.gmres_deflated``, e.g. the FMM-backed double layer).
+into ``_kernels.gmres_deflated``, e.g. the FMM-backed double layer).
 
-Same algorithm and stopping rules as ``_bim_kernels.gmres_deflated`` so that iteration counts
+Same algorithm and stopping rules as ``_kernels.gmres_deflated`` so that iteration counts
 agree between the two: modified Gram-Schmidt Arnoldi, Givens rotations; stop when the Givens
 residual estimate of the cycle is <= tol ||b|| (no confirming matvec), or when the true
 residual at the start of a cycle is <= tol ||b||, or after ``max_iterations`` matvecs.

@@ -24,16 +24,16 @@ lambda in [0.01, 100]:
   undeflated discrete solution exactly (see StokesSolver._solve_second_kind).
 
 The deflated system is solved by GMRES (restarted, relative residual ``tol``) in one compiled
-call (``_bim_kernels.gmres_deflated``), started
+call (``_kernels.gmres_deflated``), started
 from the linear extrapolation of the previous two calls' solutions (about 2 iterations per time
 step instead of 6-7 from the last solution alone, benchmarks/step.py); up to ``dense_max_nodes`` the double-layer matrix is
-assembled once per call (a dense LU of the same operator was over 20x slower at 162 nodes,
-benchmarks/stokes.py).  See _bim_kernels for the quadrature.
+assembled once per call (benchmarks/stokes.py compares it with a dense LU of the same operator).
+See _kernels for the quadrature.
 
 Normal-load subtraction (Pozrikidis 1992): Int G(x0, x) . n(x) dS(x) = 0 for x0 on a closed
 surface, so S[f](x_i) = S[f - (f_i . n_i) n](x_i).  The solver evaluates the right-hand side
 with the discrete normal field nu (default: unit area-weighted vertex normals) and
-c_i = f_i . nu_i / |nu_i|^2 inside the fused kernel (same N^2 pass, no extra cost measured):
+c_i = f_i . nu_i / |nu_i|^2 inside the fused kernel (same N^2 pass):
 the normal part of the density then vanishes at the target, which removes the O(h) error the
 far-field vertex rule makes on the normal load (its error from triangles a few h away), and a
 uniform normal load c nu gives exactly zero velocity.  Used for lambda = 1 and in the
@@ -58,10 +58,8 @@ normal a_j / w_j gives -3.4e-3); level 3: -1.2e-2 without, -6.2e-5 with it (+3.5
 (tol 1e-8, cold start) for lambda from 0.01 to 100 on a sphere, up to ~17 on an AR = 5 spheroid.
 
 Optional backend "fmm" (fmm3dpy, extra ``capsule-fem[fmm]``): the far-field point sums by the
-FMM at relative precision ``fmm_eps``, everything local unchanged (tests/test_fmm.py).  With
-the fmm3dpy 2.1.0 wheel (serial) it is slower than dense up to the sizes measured (10242
-nodes: 7x at lambda = 1, 8x at lambda = 5, fmm_eps = 1e-9, 1 thread); the extrapolated
-crossover is ~1e5 nodes (docs/performance.md section 2).  Dense stays the default.
+FMM at relative precision ``fmm_eps``, everything local unchanged (tests/test_fmm.py).  Dense
+stays the default (docs/reports/performance.md compares the two).
 """
 from __future__ import annotations
 
@@ -79,6 +77,7 @@ from capsule_fem.mesh.topology import (
 
 from . import _fmm
 from . import _kernels as bk
+from ._kernels import DeflatedOperator, NearRule, NormalLoad, PointSkip, SelfRule, Surface
 from .flows import SimpleShear
 from .gmres import gmres
 from .quadrature import gauss_legendre_01
@@ -87,8 +86,8 @@ __all__ = ["StokesSolver",]
 
 
 def _dot(a, b):
-    # einsum rather than BLAS: on 2 cores, OpenBLAS worker threads spinning beside Numba's
-    # OpenMP threads made a 0.6 ms solve take 50-100 ms (measured); einsum stays in-thread.
+    # einsum rather than BLAS: OpenBLAS worker threads spinning beside Numba's OpenMP threads
+    # slow the solve down; einsum stays in-thread.
     return np.einsum("i,i->", a, b)
 
 
@@ -123,7 +122,7 @@ class StokesSolver:
         The remainder is the O(h) error of the far vertex rule (see tests/test_stokes.py).
     near_order, self_order : int
         Gauss-Legendre points per direction of the near rule (2: within 6e-4 / 3e-4 of the
-        converged near rule at levels 2 / 3, 1.2x cheaper than 3) and of the 1-D Duffy
+        converged near rule at levels 2 / 3) and of the 1-D Duffy
         integral over the node's own triangles (8: ~1e-6 relative on a right isosceles
         triangle, spectral).
     normal_subtraction : "unit", "lumped" or None
@@ -176,69 +175,64 @@ class StokesSolver:
         self.triangles = np.ascontiguousarray(mesh.triangles, dtype=np.int64)
         self.n_points = int(mesh.points.shape[0])
         n = self.n_points
-        self._ring = vertex_rings(self.triangles, n)
+        # the kernels' argument groups (stokes._kernels): built once, filled per call
+        self._self_rule = SelfRule(*vertex_rings(self.triangles, n), *gauss_legendre_01(self_order))
         if near_rings > 0:
             nptr, ntc = near_triangles(self.triangles, mesh.points, near_rings)
         else:
             nptr, ntc = np.zeros(n + 1, np.int64), np.zeros(0, np.int64)
-        self._gs = gauss_legendre_01(self_order)
-        self._gn = gauss_legendre_01(near_order)
         n_rule = 3 * self.triangles.shape[0] * int(near_order) ** 2 if near_rings > 0 else 0
-        # (ptr, tc, slot, node_ptr, node, ring1, scratch, area3, points): see
-        # _bim_kernels._near_target
         ring_ptr, ring = one_rings(self.triangles, n)
-        self._near = ((nptr, ntc) + near_nodes(nptr, near_vertices(self.triangles, ntc), (ring_ptr, ring))
-                      + (np.zeros(self.triangles.shape[0]), np.zeros((n_rule, 9))))
+        self._near = NearRule(nptr, ntc, *near_nodes(nptr, near_vertices(self.triangles, ntc), (ring_ptr, ring)),
+                              np.zeros(self.triangles.shape[0]), np.zeros((n_rule, 9)),
+                              *gauss_legendre_01(near_order))
         # nodes the fused kernel's point sum leaves out: the target's 1-ring when near
         # triangles are corrected (their vertex-rule weight is then all subtracted), else the
         # target alone
-        self._ring_skipped = near_rings > 0
-        self._skip = (ring_ptr, ring) if near_rings > 0 else (np.arange(n + 1, dtype=np.int64),
-                                                              np.arange(n, dtype=np.int64))
+        if near_rings > 0:
+            self._skip = PointSkip(ring_ptr, ring, True)
+        else:
+            self._skip = PointSkip(np.arange(n + 1, dtype=np.int64), np.arange(n, dtype=np.int64), False)
         self.tol, self.restart, self.max_iterations = float(tol), int(restart), int(max_iterations)
         self.dense = n <= dense_max_nodes and backend == "dense"
         self.kappa = (1.0 - lam) / (1.0 + lam)
         # workspace
         self._w = np.zeros(n)
-        self._c = np.zeros(n)
-        self._nu = np.zeros((n, 3))
         self._a = np.zeros((n, 3))
+        self._load = NormalLoad(self._subtract, np.zeros((n, 3)), np.zeros(n))
         self._out = np.zeros((n, 3))
         self._mat = np.zeros((3 * n, 3 * n)) if (self.dense and lam != 1.0) else None
         self._V = np.zeros((3 * n, 6))
         self._w_prev = None
         self.extrapolate = bool(extrapolate)
-        self._mat_none = np.zeros((1, 1))
         self.last_iterations = 0      # GMRES iterations of the last velocity() call (0 for lambda = 1)
         self.last_residual = None     # set only when GMRES hit max_iterations
 
     # ------------------------------------------------------------------ geometry
     def _geometry(self, points):
+        """The kernels' Surface of ``points``, its nodal geometry (w, a) made current."""
         x = np.ascontiguousarray(points, dtype=np.float64)
         if x.shape != (self.n_points, 3):
             raise ValueError(f"points must have shape ({self.n_points}, 3), got {x.shape}")
         bk.nodal_geometry(x, self.triangles, self._w, self._a)
-        return x
+        return Surface(x, self.triangles, self._w, self._a)
 
     # ------------------------------------------------------------------ operators
-    def _single_layer_raw(self, x, f):
+    def _single_layer_raw(self, surf, f):
         """Int G . f dS at the nodes (no prefactor), with the normal load subtracted when
-        enabled: S[f](x_i) - c_i S[nu](x_i); geometry must be current."""
+        enabled: S[f](x_i) - c_i S[nu](x_i); surf from _geometry (current)."""
         f = np.ascontiguousarray(f, dtype=np.float64)
         if self.backend == "fmm":
-            return self._single_layer_fmm(x, f)
+            return self._single_layer_fmm(surf, f)
         out = np.empty((self.n_points, 3))
-        ptr, rt, rc = self._ring
-        g, gw = self._gn
-        bk.single_layer(x, self._w, self._a, f, self._subtract, self._nu, self._c, self.triangles,
-                        ptr, rt, rc, self._gs[0], self._gs[1], *self._near, g, gw, *self._skip,
-                        self._ring_skipped, out)
+        bk.single_layer(surf, f, self._load, self._self_rule, self._near, self._skip, out)
         return out
 
-    def _single_layer_fmm(self, x, f):
+    def _single_layer_fmm(self, surf, f):
         """_single_layer_raw with the point sums of w f and w nu by the FMM (one tree), then
         the same self and near corrections as the fused dense kernel."""
-        w, nu, c = self._w, self._nu, self._c
+        x = surf.x
+        w, nu, c = self._w, self._load.nu, self._load.c
         if self._subtract:
             bk.normal_field(w, self._a, self._subtract == 1, nu)
             bk.normal_load(f, nu, c)
@@ -249,10 +243,9 @@ class StokesSolver:
             c[:] = 0.0
             out = _fmm.stokeslet_sums(x, w[:, None] * f, self.fmm_eps)[0]
         out = np.ascontiguousarray(out)
-        ptr, rt, rc = self._ring
-        bk.stokeslet_self_correction(x, self.triangles, ptr, rt, rc, f, nu, c, self._gs[0], self._gs[1], out)
-        bk.near_points(x, self.triangles, f, nu, *self._gn, *self._near[7:])
-        bk.near_correction(x, *self._near, self._gn[0].shape[0] ** 2, f, nu, c, out)
+        bk.stokeslet_self_correction(x, self.triangles, self._self_rule, f, nu, c, out)
+        bk.near_points(x, self.triangles, f, nu, self._near)
+        bk.near_correction(x, self._near, f, nu, c, out)
         return out
 
     def _stresslet_fmm(self, x, q, flux):
@@ -263,12 +256,11 @@ class StokesSolver:
     def single_layer(self, points, f):
         """(1/(8 pi)) Int G . f dS at the nodes: the velocity a P1 force density f (mu = 1)
         induces in an unbounded fluid, (N, 3) (normal load subtracted, as in velocity())."""
-        x = self._geometry(points)
-        return self._single_layer_raw(x, f) / (8.0 * np.pi)
+        return self._single_layer_raw(self._geometry(points), f) / (8.0 * np.pi)
 
     def double_layer(self, points, q):
         """D[q] = (1/(4 pi)) PV Int q . T . n dS at the nodes, (N, 3) (rigid motions -> -q)."""
-        x = self._geometry(points)
+        x = self._geometry(points).x
         q = np.ascontiguousarray(q, dtype=np.float64)
         if self.backend == "fmm":
             out = self._stresslet_fmm(x, q, _fmm.stresslet_flux(x, self._a, self.fmm_eps))
@@ -281,13 +273,14 @@ class StokesSolver:
     def velocity(self, points, force_density, t: float = 0.0):
         """Velocity (N, 3) of the nodes for the membrane load ``force_density`` (N, 3) on the
         fluid (viscous units) and the undisturbed flow at time t."""
-        x = self._geometry(points)
+        surf = self._geometry(points)
+        x = surf.x
         f = np.asarray(force_density, dtype=np.float64)
         if f.shape != (self.n_points, 3):
             raise ValueError(f"force_density must have shape ({self.n_points}, 3), got {f.shape}")
         uinf = self.flow.velocity(x, t)
         lam = self.viscosity_ratio
-        s = self._single_layer_raw(x, f)
+        s = self._single_layer_raw(surf, f)
         if lam == 1.0:
             self.last_iterations = 0
             s *= 1.0 / (8.0 * np.pi)
@@ -346,13 +339,14 @@ class StokesSolver:
         V = self._V
         bk.rigid_modes(x, self._w, V)
         wts = self._w
+        op = DeflatedOperator(x, self._a, a, nv, wts, V, kap)
         fmm = self.backend == "fmm"
         flux = _fmm.stresslet_flux(x, self._a, self.fmm_eps) if fmm else None
         if self.dense:
             mat = self._mat
             bk.stresslet_matrix(x, self._a, mat)
         else:
-            mat = self._mat_none
+            mat = None   # the matrix-free stresslet sum
 
         def matvec(u):  # the residual report after max_iterations; the operator of the fmm path
             if fmm:
@@ -364,19 +358,17 @@ class StokesSolver:
                 bk.stresslet_sum(x, self._a, u.reshape(n, 3), out)
                 ku = out.reshape(-1)
             res = np.empty_like(u)
-            bk.deflated_operator(ku, u, a, nv, wts, V, kap, res)
+            bk.deflated_operator(op, ku, u, res)
             return res
 
         b = rhs.reshape(-1)
         w0 = self._initial_guess(b)
-        # GMRES in one compiled call (a Python-level loop cost more than the
-        # operator at 162 nodes: benchmarks/step.py)
+        # GMRES in one compiled call
         if fmm:  # the FMM cannot be called from compiled code: Python GMRES, same algorithm
             w, its = gmres(matvec, b, w0, self.tol, self.restart, self.max_iterations)
         else:
             w = np.empty_like(b)
-            its = int(bk.gmres_deflated(self.dense, mat, x, self._a, a, nv, wts, V, kap, b, w0,
-                                        self.tol, self.restart, self.max_iterations, w))
+            its = int(bk.gmres_deflated(op, mat, b, w0, self.tol, self.restart, self.max_iterations, w))
         self.last_residual = None
         if its >= self.max_iterations:
             r = b - matvec(w)
