@@ -7,7 +7,8 @@
 * every sweep file (examples/sweeps/, examples/paper/sweep_*.toml) loads with the sweep
   loader and each planned run's scene is valid;
 * the paper scripts (run_set.py, report.py, compare_levels.py) and demo.py answer
-  ``--help``: they import and parse their command line.
+  ``--help``: they import and parse their command line;
+* examples/tutorial.py is run by test_tutorial.py (which also checks its generated page).
 
 The tolerances here are exact: a file exists, a loader accepts a file, an exit code is 0.
 """
@@ -27,6 +28,7 @@ SCENES = sorted(EXAMPLES.glob("*.toml"))
 PAPER_SCENES = sorted(p for p in PAPER.glob("*.toml") if not p.stem.startswith("sweep_"))
 SWEEPS = sorted(EXAMPLES.glob("sweeps/*.toml")) + sorted(PAPER.glob("sweep_*.toml"))
 SCRIPTS = [EXAMPLES / "demo.py", PAPER / "run_set.py", PAPER / "report.py", PAPER / "compare_levels.py"]
+RUN_ELSEWHERE = {EXAMPLES / "tutorial.py": "test_tutorial.py"}
 
 
 def _rel(p):
@@ -35,10 +37,12 @@ def _rel(p):
 
 def test_every_example_file_is_checked_somewhere():
     # a new .toml or script under examples/ must land in one of the lists of this file (or
-    # the paper scenes of test_paper_examples.py), so that it is executed or parsed
+    # the paper scenes of test_paper_examples.py, RUN_ELSEWHERE), so that it is executed or parsed
     tomls = set(EXAMPLES.rglob("*.toml"))
     assert tomls == set(SCENES) | set(PAPER_SCENES) | set(SWEEPS), sorted(map(_rel, tomls))
-    assert set(EXAMPLES.rglob("*.py")) == set(SCRIPTS), sorted(map(_rel, EXAMPLES.rglob("*.py")))
+    assert set(EXAMPLES.rglob("*.py")) == set(SCRIPTS) | set(RUN_ELSEWHERE), sorted(map(_rel, EXAMPLES.rglob("*.py")))
+    for script, test in RUN_ELSEWHERE.items():
+        assert script.name in (ROOT / "tests" / test).read_text(), (script, test)
     assert SCENES and PAPER_SCENES and SWEEPS
 
 
