@@ -5,7 +5,10 @@
 Reads ``RUN_DIR/diagnostics.h5`` (safe while the run is still writing it), prints a
 short report and writes ``RUN_DIR/analysis.json`` (or ``--json PATH``) with
 theta_bar_eq and its uncertainty (null while theta_bar has not settled), the orbit
-mode, the period, and [eta], N1, N2 with their standard errors over whole periods.
+mode, the period, and the flow's rheology with standard errors over whole periods:
+[eta], N1, N2 in simple shear; the intrinsic planar extensional viscosities [eta_P]
+(Sigma_xx - Sigma_yy) and [eta_P2] (Sigma_zz - Sigma_yy) in planar extension
+(:mod:`capsule_fem.post.rheology`).
 Exit codes: 0 success, 2 bad input (not a run directory, unreadable diagnostics), with
 a one-line message on stderr.  The lead wires :func:`add_analyze_parser` into
 :mod:`capsule_fem.cli.main`.
@@ -22,6 +25,12 @@ from capsule_fem.rundir.names import ANALYSIS
 __all__ = ["add_analyze_parser", "cmd_analyze",]
 
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
+# what the report prints per flow: (analysis.json key, label)
+_SHOWN = {
+    "simple-shear": (("intrinsic_viscosity", "[eta]"), ("N1", "N1"), ("N2", "N2")),
+    "planar-extension": (("intrinsic_extensional_viscosity", "[eta_P] (planar extensional)"),
+                         ("intrinsic_second_extensional_viscosity", "[eta_P2]")),
+}
 
 
 def _fmt(v, spec=".4g"):
@@ -41,10 +50,11 @@ def _report(a: dict) -> str:
     lines.append(f"period: {_fmt(a['period'])} ({a['period_source']}, {_fmt(a['period_cycles'], 'g')} cycles)")
     ra = a["rheology_average"]
     if ra:
-        lines.append("[eta] = {} +- {}, N1 = {} +- {}, N2 = {} +- {} (over {} {} of {}, t = {:g} .. {:g})".format(
-            _fmt(a["intrinsic_viscosity"]), _fmt(a["intrinsic_viscosity_stderr"], ".2g"),
-            _fmt(a["N1"]), _fmt(a["N1_stderr"], ".2g"), _fmt(a["N2"]), _fmt(a["N2_stderr"], ".2g"),
-            ra["count"], ra["kind"], _fmt(ra["length"]), ra["t_from"], ra["t_to"]))
+        over = "(over {} {} of {}, t = {:g} .. {:g})".format(ra["count"], ra["kind"], _fmt(ra["length"]),
+                                                           ra["t_from"], ra["t_to"])
+        shown = _SHOWN.get(a.get("flow", "simple-shear"), _SHOWN["simple-shear"])
+        lines.append(", ".join(f"{label} = {_fmt(a[k])} +- {_fmt(a[k + '_stderr'], '.2g')}" for k, label in shown)
+                     + f" {over}")
     else:
         lines.append("rheology: no particle_stress in the diagnostics")
     return "\n".join(lines)
@@ -81,8 +91,10 @@ def add_analyze_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "analyze", help="orbit mode, theta_bar plateau and averaged rheology of a run",
         description="Analyse RUN_DIR/diagnostics.h5: running average theta_bar (window t_avg), "
-                    "its plateau, the orbit mode of the last window, the period, and [eta], N1, N2 "
-                    "averaged over whole periods; writes RUN_DIR/analysis.json.")
+                    "its plateau, the orbit mode of the last window, the period, and the flow's "
+                    "rheology ([eta], N1, N2 in simple shear; the intrinsic planar extensional "
+                    "viscosities in planar extension) averaged over whole periods; writes "
+                    "RUN_DIR/analysis.json.")
     p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory (holds diagnostics.h5)")
     p.add_argument("--window", type=float, default=50.0, metavar="T",
                    help="running-average window t_avg (default 50, paper Section III.A)")

@@ -1,6 +1,12 @@
 """The analysis of a run directory: orbit (theta_bar, plateau, mode, period) and rheology
-([eta], N1, N2) from its diagnostics, with the run parameters read through
-:mod:`capsule_fem.rundir`.
+from its diagnostics, with the run parameters read through :mod:`capsule_fem.rundir`.
+
+Rheology per flow (the run's ``flow.kind``; simple shear when the parameters are
+unreadable): ``intrinsic_viscosity``, ``N1``, ``N2`` (+ ``_stderr``) in simple shear; in
+planar extension ``intrinsic_extensional_viscosity`` and
+``intrinsic_second_extensional_viscosity`` (+ ``_stderr``), with the shear keys null
+(:mod:`capsule_fem.post.rheology` defines them).  ``flow`` names the flow and
+``rheology_quantities`` what each reported quantity is.
 
 Errors are :class:`AnalyzeError` with a message that names the file; the command line
 maps them to exit code 2.
@@ -59,11 +65,19 @@ def _parameters(run_dir: Path):
     return read_parameters(run_dir)
 
 
+def _flow(params) -> str:
+    """The run's flow.kind; simple shear (the 0.1 default) when it cannot be read."""
+    from .rheology import FLOW_QUANTITIES
+    flow = params.get("flow") if isinstance(params, dict) else None
+    kind = flow.get("kind") if isinstance(flow, dict) else None
+    return kind if kind in FLOW_QUANTITIES else "simple-shear"
+
+
 def analyze_run(run_dir, window=50.0, span=None, tol_deg=None) -> dict:
     """Analyse a run directory; returns the analysis.json content (does not write it).
     Raises :class:`AnalyzeError` for a bad directory."""
     from .orbits import OrbitThresholds, analyze_orbit
-    from .rheology import rheology_averages
+    from .rheology import DEFINITIONS, QUANTITIES, quantities, rheology_averages
 
     run_dir = Path(run_dir)
     for name, v in (("window", window), ("span", span), ("tol_deg", tol_deg)):
@@ -101,18 +115,23 @@ def analyze_run(run_dir, window=50.0, span=None, tol_deg=None) -> dict:
         "period_source": per.source,
         "period_cycles": per.cycles,
     }
+    params = _parameters(run_dir)
+    flow = _flow(params)
     rheo = {}
     if "particle_stress" in d and np.asarray(d["particle_stress"]).shape[1:] == (3, 3):
         span_avg = oa.analysis_to - oa.analysis_from
-        rheo = rheology_averages(t, d["particle_stress"], per.period, span_avg)
-    for k in ("intrinsic_viscosity", "N1", "N2"):
+        rheo = rheology_averages(t, d["particle_stress"], per.period, span_avg, flow=flow)
+    # the shear keys are a contract: always there, null where they mean nothing
+    for k in dict.fromkeys(QUANTITIES + quantities(flow)):
         a = rheo.get(k)
         out[k] = a.mean if a else None
         out[f"{k}_stderr"] = a.stderr if a else None
+    out["flow"] = flow
+    out["rheology_quantities"] = {k: DEFINITIONS[k] for k in quantities(flow)}
     first = next(iter(rheo.values()), None)
     out["rheology_average"] = ({"kind": first.kind, "count": first.count, "length": first.length,
                                 "t_from": first.t_from, "t_to": first.t_to} if first else None)
     out["details"] = {"orbit": oa.to_dict(), "rheology": {k: v.to_dict() for k, v in rheo.items()}}
     out["thresholds"] = asdict(th)
-    out["parameters"] = _parameters(run_dir)
+    out["parameters"] = params
     return out

@@ -1,4 +1,5 @@
-"""Orbit-averaged rheology of a dilute suspension: [eta], N1, N2 with standard errors.
+"""Orbit-averaged rheology of a dilute suspension: [eta], N1, N2 (simple shear) or the
+intrinsic planar extensional viscosities (planar extension) with standard errors.
 
 Input: a particle-stress series ``Sigma(t)`` (n, 3, 3), the paper's Eq. 9 per unit
 volume fraction (see :func:`capsule_fem.post.shape.particle_stress`), in units of
@@ -17,6 +18,28 @@ irregularity makes it grow.  Without a period (a steady orbit such as rolling, o
 unknown one) the span is cut into ``n_blocks`` equal blocks instead and the same
 formulas are used ("blocks" in the result; the error then also contains any
 oscillation that the blocks do not resolve).
+
+Rheology per flow (:data:`FLOW_QUANTITIES`, :func:`quantities`): each flow reports the
+measures that mean something in it.  Units: ``Sigma`` is the particle stress per unit
+volume fraction phi in units of ``mu gammadot`` with ``gammadot`` the flow's own rate (the
+shear rate of ``SimpleShear``; the rate ``epsdot`` of ``PlanarExtension``,
+``u = epsdot (x, -y, 0)``, rate of strain ``E = epsdot diag(1, -1, 0)``; the scene's flows
+have rate 1).
+
+* ``simple-shear`` (u = (y, 0, 0)): ``intrinsic_viscosity`` = [eta] = Sigma_xy,
+  ``N1`` = Sigma_xx - Sigma_yy, ``N2`` = Sigma_yy - Sigma_zz.
+* ``planar-extension``: Sigma_xy vanishes by symmetry, so [eta] means nothing there.
+  The planar extensional viscosity of a fluid in u = epsdot (x, -y, 0) is
+  ``eta_P = (sigma_xx - sigma_yy) / epsdot`` (Petrie, J. Non-Newtonian Fluid Mech. 137,
+  15 (2006); Bird, Armstrong & Hassager, *Dynamics of Polymeric Liquids* vol. 1, 2nd ed.,
+  1987, section 3.3), 4 mu for a Newtonian fluid (the planar Trouton ratio 4).  For a
+  dilute suspension ``eta_P = 4 mu + mu phi [eta_P]``, so the intrinsic planar extensional
+  viscosity is ``intrinsic_extensional_viscosity`` = [eta_P] = Sigma_xx - Sigma_yy.  Rigid
+  spheres (Einstein, Sigma = 5 E) give [eta_P] = 10 = 4 x 5/2: the extensional analogue
+  of [eta] = 5/2, with the Newtonian Trouton factor 4.  The second planar viscosity
+  (the cross-stream one, Petrie's eta_P2 = (sigma_zz - sigma_yy) / epsdot, 2 mu for a
+  Newtonian fluid) gives ``intrinsic_second_extensional_viscosity`` = Sigma_zz - Sigma_yy,
+  5 = 2 x 5/2 for rigid spheres.
 """
 from __future__ import annotations
 
@@ -26,9 +49,45 @@ import numpy as np
 
 from .shape import intrinsic_viscosity_and_normal_stresses
 
-__all__ = ["Average", "interval_means", "period_average", "stress_components", "rheology_averages"]
+__all__ = ["Average", "interval_means", "period_average", "stress_components", "rheology_averages",
+           "quantities", "planar_extensional_viscosities", "FLOW_QUANTITIES", "DEFINITIONS"]
 
-QUANTITIES = ("intrinsic_viscosity", "N1", "N2")
+QUANTITIES = ("intrinsic_viscosity", "N1", "N2")   # simple shear (the 0.1 contract)
+FLOW_QUANTITIES = {
+    "simple-shear": QUANTITIES,
+    "planar-extension": ("intrinsic_extensional_viscosity", "intrinsic_second_extensional_viscosity"),
+}
+# what each quantity is (stress per unit volume fraction, in mu x the flow's rate)
+DEFINITIONS = {
+    "intrinsic_viscosity": "[eta] = Sigma_xy (simple shear; rigid spheres 5/2)",
+    "N1": "Sigma_xx - Sigma_yy (simple shear: first normal stress difference)",
+    "N2": "Sigma_yy - Sigma_zz (simple shear: second normal stress difference)",
+    "intrinsic_extensional_viscosity": "[eta_P] = Sigma_xx - Sigma_yy per unit rate of u = (x, -y, 0) "
+                                       "(intrinsic planar extensional viscosity; Newtonian fluid 4, "
+                                       "rigid spheres 10 = 4 x 5/2)",
+    "intrinsic_second_extensional_viscosity": "[eta_P2] = Sigma_zz - Sigma_yy per unit rate of u = (x, -y, 0) "
+                                              "(second planar extensional viscosity; Newtonian fluid 2, "
+                                              "rigid spheres 5 = 2 x 5/2)",
+}
+
+
+def quantities(flow: str = "simple-shear") -> tuple:
+    """The rheology reported for ``flow`` (a scene's ``flow.kind``)."""
+    try:
+        return FLOW_QUANTITIES[flow]
+    except KeyError:
+        raise ValueError(f"flow must be one of {', '.join(FLOW_QUANTITIES)}, got {flow!r}") from None
+
+
+def planar_extensional_viscosities(sigma):
+    """``([eta_P], [eta_P2]) = (Sigma_xx - Sigma_yy, Sigma_zz - Sigma_yy)`` of a particle stress in
+    planar extension u = (x, -y, 0) (module doc); one (3, 3) tensor (floats) or (n, 3, 3) (arrays)."""
+    s = np.asarray(sigma, float)
+    ext = s[..., 0, 0] - s[..., 1, 1]
+    second = s[..., 2, 2] - s[..., 1, 1]
+    if s.ndim == 2:
+        return float(ext), float(second)
+    return ext, second
 
 
 @dataclass
@@ -107,16 +166,22 @@ def period_average(t, y, period=None, span=None, n_blocks=5) -> Average:
                    [float(v) for v in means])
 
 
-def stress_components(particle_stress):
-    """``{"intrinsic_viscosity": Sigma_xy, "N1": ..., "N2": ...}`` series from (n, 3, 3)."""
+def stress_components(particle_stress, flow: str = "simple-shear"):
+    """The series of :func:`quantities` ``(flow)`` from (n, 3, 3): ``{"intrinsic_viscosity":
+    Sigma_xy, "N1": ..., "N2": ...}`` in simple shear, ``{"intrinsic_extensional_viscosity": ...,
+    "intrinsic_second_extensional_viscosity": ...}`` in planar extension."""
+    names = quantities(flow)
     s = np.asarray(particle_stress, float)
     if s.ndim != 3 or s.shape[1:] != (3, 3):
         raise ValueError(f"particle_stress must have shape (n, 3, 3), got {s.shape}")
+    if flow == "planar-extension":
+        return dict(zip(names, planar_extensional_viscosities(s)))
     eta, n1, n2 = intrinsic_viscosity_and_normal_stresses(s)
-    return dict(zip(QUANTITIES, (eta, n1, n2)))
+    return dict(zip(names, (eta, n1, n2)))
 
 
-def rheology_averages(t, particle_stress, period=None, span=None, n_blocks=5) -> dict:
-    """Period averages (:func:`period_average`) of [eta], N1 and N2."""
+def rheology_averages(t, particle_stress, period=None, span=None, n_blocks=5, flow: str = "simple-shear") -> dict:
+    """Period averages (:func:`period_average`) of the flow's quantities (:func:`quantities`):
+    [eta], N1 and N2 in simple shear; [eta_P], [eta_P2] in planar extension."""
     return {k: period_average(t, v, period, span, n_blocks)
-            for k, v in stress_components(particle_stress).items()}
+            for k, v in stress_components(particle_stress, flow).items()}
