@@ -56,6 +56,8 @@ checkpoint_every = 0.1
 # a small dt_factor: ~1800 steps, long enough (seconds) to be caught between checkpoints
 SLOW = TINY.replace("t_end = 0.5", "t_end = 1.0\ndt_factor = 0.005")
 
+# --no-dashboard alone still starts an HTTP server (health, metrics) on 0.0.0.0: bind it to loopback
+LOOPBACK_HTTP = ("--no-dashboard", "--dashboard-address", "127.0.0.1:0")
 PINNED = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
@@ -95,7 +97,7 @@ class Cluster:
 
     def start_scheduler(self, wait=True):
         self.scheduler = self._spawn("scheduler", [str(DASK), "scheduler", "--host", "127.0.0.1",
-                                                   "--port", str(self.port), "--no-dashboard"])
+                                                   "--port", str(self.port), *LOOPBACK_HTTP])
         if wait:
             self.wait_scheduler()
 
@@ -110,7 +112,7 @@ class Cluster:
         """``dask worker ADDRESS --nworkers N --nthreads 1`` as the guide writes it (with its
         nanny), thread libraries pinned; its own process group: one 'host'."""
         return self._spawn("worker", [str(DASK), "worker", self.address, "--host", "127.0.0.1",
-                                      "--nworkers", str(nworkers), "--nthreads", "1", "--no-dashboard",
+                                      "--nworkers", str(nworkers), "--nthreads", "1", *LOOPBACK_HTTP,
                                       "--death-timeout", "60"], env=PINNED)
 
     def sweep(self, sweep_file, out):
@@ -132,6 +134,20 @@ class Cluster:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(p.pid, signal.SIGKILL)
         p.wait(timeout=30)
+
+    def listening(self):
+        """The addresses (ip, port) the cluster's processes and their children listen on."""
+        import psutil
+        found = set()
+        for p in self.procs:
+            try:
+                root = psutil.Process(p.pid)
+                for q in [root, *root.children(recursive=True)]:
+                    found |= {(c.laddr.ip, c.laddr.port) for c in q.net_connections(kind="inet")
+                              if c.status == psutil.CONN_LISTEN}
+            except psutil.Error:   # ended meanwhile
+                continue
+        return found
 
     def close(self):
         for p in reversed(self.procs):
@@ -187,7 +203,7 @@ def _run_dirs(out):
     return [Path(r["run_dir"]) for r in plan["runs"]]
 
 
-def _in_progress(out, worker_pids=None):
+def _in_progress(out):
     """(run_dir, attempt pid, checkpoint time) of a run past its first checkpoint that is
     still running, or None."""
     if not (Path(out) / "plan.json").is_file():
@@ -201,6 +217,8 @@ def _in_progress(out, worker_pids=None):
         a = st["attempts"][-1]
         if st["status"] == "running" and a["ended"] is None and 0 < ck["t"] < 1.0:
             return d, a["pid"], float(ck["t"])
+        if st["status"] == "completed":   # fail now, not at the end of the wait
+            raise AssertionError(f"{d} finished before it could be killed: make SLOW longer")
     return None
 
 
@@ -240,6 +258,9 @@ def test_sweep_on_dask_scheduler_and_worker_processes(tmp_path, cluster):
         assert len(att) == 1 and att[0]["worker"].startswith("tcp://127.0.0.1:")
         assert att[0]["pid"] != worker.pid and att[0]["env"]["NUMBA_NUM_THREADS"] == "1"
     assert "3 of 3 runs to do on 2 worker thread(s)" in log
+    # loopback only: the scheduler, both workers and their nanny listen on 127.0.0.1 and nowhere else
+    addrs = cluster.listening()
+    assert ("127.0.0.1", cluster.port) in addrs and {ip for ip, _ in addrs} == {"127.0.0.1"}, addrs
     # (running the same command again runs nothing: tests/test_sweep.py, on a LocalCluster)
 
 
