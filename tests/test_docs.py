@@ -4,7 +4,8 @@
 * every scene key has a description;
 * every citation of docs/theory.md in the code (the path, then a section title in double
   quotes) names a heading of docs/theory.md;
-* every relative link (and #anchor) in README.md and docs/**/*.md points at something that exists.
+* every relative link (and #anchor) in README.md and docs/**/*.md points at something that
+  exists, and a link in docs/ stays inside docs/ (the documentation site is built from it).
 """
 from __future__ import annotations
 
@@ -15,7 +16,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-THEORY = ROOT / "docs" / "theory.md"
+DOCS = ROOT / "docs"
+THEORY = DOCS / "theory.md"
 CITING = ("capsule_fem", "tests", "benchmarks", "checks")
 CITATION = re.compile(r'docs/theory\.md "([^"\n]+)"')
 LINK = re.compile(r"\]\(\s*([^)\s]+)(?:\s+\"[^\"]*\")?\s*\)")
@@ -102,6 +104,9 @@ def test_relative_links_point_to_existing_files(md):
             continue
         path, _, anchor = target.partition("#")
         dest = (md.parent / path).resolve() if path else md
+        if md.is_relative_to(DOCS) and not dest.is_relative_to(DOCS):
+            bad.append(f"{target} (outside docs/: the site built from docs/ cannot link it)")
+            continue
         if not dest.exists():
             bad.append(f"{target} (no file {dest})")
             continue
