@@ -281,7 +281,9 @@ def _attempts(out: Path):
 def test_tiny_drift_map_end_to_end_and_rerun_runs_nothing(tiny_scene, tmp_path, capsys):
     """Two probes of a 42-node capsule to t = 12 on one worker; then the same command
     again must run no probe (the sweep's run identity, capsule_fem.sweep.spec) and write
-    the same samples."""
+    the same samples; then with --from one of them, exactly one probe more.  (Behaviour
+    only: t = 12 is a fraction of the drift time, nothing physical is asserted here; the
+    physics is checked against the long runs in docs/reports/reproduction.md.)"""
     out = tmp_path / "map"
     argv = ["drift", str(tiny_scene), "--theta0", "30,60", "--t-probe", "12", "--discard", "2",
             "--workers", "1", "--out", str(out), "--quiet"]
@@ -310,3 +312,30 @@ def test_tiny_drift_map_end_to_end_and_rerun_runs_nothing(tiny_scene, tmp_path, 
     d2 = json.loads((out / "drift.json").read_text())
     assert d2["samples"] == d["samples"] and d2["fixed_points"] == d["fixed_points"]
     assert second_wall < first_wall
+
+    # --from a finished run: one more probe (a continuation from its final state), the
+    # two theta0 probes untouched, the source run's directory not written to
+    src = next(p.parent for p in (out / "runs").glob("*/summary.json"))
+    src_files = _tree(src)
+    assert main(argv + ["--from", str(src)]) == 0
+    d3 = json.loads((out / "drift.json").read_text())
+    new = [s for s in d3["samples"] if s["from_run"]]
+    assert len(new) == 1 and new[0]["from_run"] == str(src.resolve()) and new[0]["theta0_deg"] is None
+    assert new[0]["status"] == "completed" and math.isfinite(new[0]["rate_deg_per_time"])
+    after = _attempts(out)
+    assert {k: after[k] for k in attempts} == attempts and len(after) == 3
+    assert _tree(src) == src_files
+
+
+def test_one_sided_zero_rate_run_reads_its_stability_from_the_one_neighbour():
+    """The lowest probe sits still and the next one drifts up: on the assumption of no
+    further zero between them the orbit repels (unstable), flagged as one-sided."""
+    samples = [{"theta_bar_deg": 5.2, "rate_deg_per_time": 0.0008, "rate_err": 0.0006},
+               {"theta_bar_deg": 10.4, "rate_deg_per_time": 0.004, "rate_err": 0.0012},
+               {"theta_bar_deg": 62.0, "rate_deg_per_time": 0.15, "rate_err": 0.001}]
+    fps = fixed_points(samples)
+    one = [f for f in fps if f["source"] == "zero-rate samples (one side)"]
+    assert len(one) == 1 and one[0]["theta_bar_deg"] == pytest.approx(5.2) and one[0]["stable"] is False
+    # 0 lies beyond an unstable orbit: stable by alternation; 90 attracts the top probe
+    assert [(f["theta_bar_deg"], f["stable"]) for f in fps if f["source"] == "symmetry"] == \
+        [(0.0, True), (90.0, True)]

@@ -11,6 +11,11 @@ same physics, same directory).  Then every probe's ``theta(t)`` is read back and
 :func:`capsule_fem.drift.rate.drift_rate` gives ``(theta_bar, d theta_bar / dt +- err)``,
 and :func:`capsule_fem.drift.rate.fixed_points` the fixed orbits.
 
+The probes' directories are the sweep's run identities, i.e. hashes of the whole resolved
+scene: a change of the scene model itself (a key added with a default) gives every probe a
+new id, and the next call runs them all again (seen on 2026-12-16 while ``time.tolerance``
+came and went in a colleague's working copy).
+
 Output, in ``out``::
 
     drift.json   scene parameters, probe settings, method, samples, fixed points
@@ -196,14 +201,17 @@ def _params(scene: Scene) -> dict:
 METHOD = ("Each probe runs to t_probe from its initial orientation; samples before t_discard "
           "(the transient) are dropped.  The rest of y(t) (theta, or atan of Jeffery's orbit "
           "constant) is cut, from the end backwards, into whole periods of its oscillation "
-          "(upward mean crossings of y minus its linear trend; span/6 when it does not "
-          "oscillate); the mean over each period is a sample of theta_bar, and the slope of "
+          "(upward mean crossings of y minus its trend, refined twice with the fitted slope; "
+          "span/6 when it does not oscillate); the mean over each period is a sample of "
+          "theta_bar, and the slope of "
           "the least-squares line through them is the drift rate, with its standard error "
           "(1 sigma) from the scatter about the line.  A rate is nonzero when |rate| > "
           f"{SIGNIFICANCE:g} rate_err.  Fixed orbits: zeros of the linear interpolation "
           "between neighbouring samples of opposite sign, runs of zero-rate samples between "
-          "opposite signs, and the symmetric orbits theta = 0 and 90 (error 0) where no "
-          "fixed point was found within 3 deg of them; stable where the rate goes from + to -.")
+          "opposite signs (or at the end of the sampled range: stability from the one side "
+          "measured), and the symmetric orbits theta = 0 and 90 (error 0) where no fixed point "
+          "was found within 3 deg of them; stable where the rate goes from + to -.  Assumes "
+          "no further zero between neighbouring samples.")
 
 
 def drift_map(scene, theta0_deg=DEFAULT_THETA0, *, t_probe=DEFAULT_T_PROBE, t_discard=DEFAULT_T_DISCARD,
@@ -250,6 +258,9 @@ def drift_map(scene, theta0_deg=DEFAULT_THETA0, *, t_probe=DEFAULT_T_PROBE, t_di
     except SweepError as exc:
         raise DriftError("scheduler", str(exc)) from None
     wall = time.perf_counter() - t0
+    ran_any = any(o.get("ran") for o in outcome.get("outcomes", {}).values())
+    prev = _read_json(out / DRIFT_JSON)
+    prev_elapsed = prev.get("elapsed_s_last_run") if isinstance(prev, dict) else None
     rows = {r["run_id"]: r for r in outcome["rows"]}
     samples = []
     for rid, spec in sweep.runs.items():
@@ -270,6 +281,15 @@ def drift_map(scene, theta0_deg=DEFAULT_THETA0, *, t_probe=DEFAULT_T_PROBE, t_di
         if err and status != "completed":
             s["error"] = err
         samples.append(s)
+    starts, ends = [], []
+    for rid, spec in sweep.runs.items():
+        if rid in sources:
+            continue
+        for a in read_status(spec.run_dir).get("attempts", []):
+            if a.get("started") and a.get("ended"):
+                starts.append(a["started"])
+                ends.append(a["ended"])
+    span_s = (max(ends) - min(starts)) if starts else None
     good = [s for s in samples if s["rate_deg_per_time"] is not None
             and s["rate_deg_per_time"] == s["rate_deg_per_time"]]
     fps = fixed_points(good)
@@ -284,8 +304,11 @@ def drift_map(scene, theta0_deg=DEFAULT_THETA0, *, t_probe=DEFAULT_T_PROBE, t_di
         "probes": {"total": len(samples), "completed": len(good),
                    "wall_s_sum": float(sum(s["wall_s"] or 0.0 for s in samples
                                            if isinstance(s.get("wall_s"), (int, float))
-                                           and math.isfinite(s["wall_s"])))},
+                                           and math.isfinite(s["wall_s"]))),
+                   # first probe start to last probe end, from the probes' sweep_run.json
+                   "elapsed_s": span_s},
         "wall_s_this_call": wall,
+        "elapsed_s_last_run": wall if ran_any else prev_elapsed,
         "out": str(out),
     }
     write_json_atomic(out / DRIFT_JSON, result)

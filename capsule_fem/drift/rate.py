@@ -44,7 +44,12 @@ Samples are sorted by ``theta_bar``; a rate is *significant* when ``|rate| > k r
 * at a run of samples whose rate is zero within ``k`` errors and whose significant
   neighbours have opposite signs (a probe sitting on the orbit): ``theta_bar`` of the
   weighted line through the run and those neighbours at rate 0, clipped to the run's
-  range, error from the run's spread and the line's; stability from the neighbours;
+  range, error from the run's spread and the line's; stability from the neighbours.  A
+  run at the lowest or highest sampled theta_bar has one neighbour only: its stability
+  is read from that side (``source: "zero-rate samples (one side)"``);
+* every rule assumes no further zero between neighbouring samples: where the map has
+  one there, it is missed (and a one-sided stability can be wrong), so sample densely
+  where the rate is small;
 * at 0 and 90 deg, which are orbits for every parameter by symmetry (paper, Section
   III.A: the axis along z and the axis in the shear plane), when no fixed point was found
   within ``end_tol_deg`` of them: stable when the nearest significant sample drifts
@@ -235,13 +240,15 @@ def fixed_points(samples, k=SIGNIFICANCE, end_tol_deg=3.0, ends=(0.0, 90.0)) -> 
         right = sig[j] if j < n else None
         xs = [p["theta_bar_deg"] for p in run]
         lo, hi = min(xs), max(xs)
-        near_end = any(abs(lo - e) <= end_tol_deg or abs(hi - e) <= end_tol_deg for e in ends)
+        source = "zero-rate samples"
         if left is not None and right is not None and left != right:
             stable = left > 0
-        elif left is None and right is not None and near_end:
-            stable = right < 0              # the lowest samples: an orbit near theta = 0
-        elif right is None and left is not None and near_end:
-            stable = left > 0               # the highest samples: an orbit near 90
+        elif left is None and right is not None:
+            stable = right < 0              # the lowest samples: measured from above only
+            source = "zero-rate samples (one side)"
+        elif right is None and left is not None:
+            stable = left > 0               # the highest samples: measured from below only
+            source = "zero-rate samples (one side)"
         else:
             i = j                           # a slow stretch between like signs: no orbit
             continue
@@ -253,7 +260,7 @@ def fixed_points(samples, k=SIGNIFICANCE, end_tol_deg=3.0, ends=(0.0, 90.0)) -> 
         spread = 0.5 * (hi - lo)
         found.append({"theta_bar_deg": float(x0),
                       "err_deg": float(max(spread, err if math.isfinite(err) else spread)),
-                      "stable": bool(stable), "source": "zero-rate samples"})
+                      "stable": bool(stable), "source": source})
         i = j
     # the symmetric orbits at 0 and 90
     signed = [(p, s) for p, s in zip(pts, sig) if s != 0]
