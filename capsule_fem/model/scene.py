@@ -18,13 +18,21 @@ A preset only changes the defaults of the keys it names (ACCURACY_PRESETS); a ke
 given explicitly in the file (or by ``--set``) wins over the preset.  The resolved
 scene written by :func:`scene_to_toml` keeps the preset's name and the resolved
 values, so a resumed run reproduces it.  The values come from the speed-accuracy map
-of docs/reports/performance.md, section 5 (benchmarks/accuracy.py):
+of docs/reports/performance.md, section 5 (benchmarks/accuracy.py), and section 7
+(benchmarks/error_control.py).  Each preset is an error-controlled one (``time.tolerance``,
+capsule_fem.stepping.control; the stability caps dt_factor 0.08 and bending_dt_factor 0.4
+then apply unless given):
 
-    draft      mesh_level 2, dt_factor 0.05  (a factor 2.3 below the level-2 stability
-                                              limit 0.113-0.135 of docs/reports/stability.md; its time
-                                              error is < 1 % of the level-2 spatial error)
-    paper      mesh_level 2, dt_factor 0.02  (the paper's resolution: the defaults)
-    converged  mesh_level 3, dt_factor 0.02
+    draft      mesh_level 2, tolerance 1e-5  (time errors ~5-10x those of the fixed rule at
+                                              dt_factor 0.02, still < 1 % of the level-2
+                                              spatial error)
+    paper      mesh_level 2, tolerance 1e-6  (the paper's resolution, with time errors at most
+                                              those of its fixed rule dt = 0.02 Ca l_min)
+    converged  mesh_level 3, tolerance 1e-6
+
+Before 0.2 the presets were fixed rules (draft: dt_factor 0.05, paper and converged: 0.02);
+``time.tolerance = 0`` with ``time.dt_factor`` given restores a fixed rule under any preset.
+The paper's example scenes (examples/paper/) name no preset and keep its fixed rule.
 
 A mesh file named in ``capsule.shape`` is resolved relative to the scene file's
 directory and checked with :func:`capsule_fem.mesh.files.load_mesh` during
@@ -55,6 +63,8 @@ from pydantic import (
     ValidationError,
     ValidationInfo,
     field_validator,
+    model_serializer,
+    model_validator,
 )
 
 if sys.version_info >= (3, 11):
@@ -73,13 +83,17 @@ FLOWS = ("simple-shear", "planar-extension")
 SCHEMES = ("ab2", "rk2")
 
 # accuracy = "..." (top-level key): the defaults each preset sets, {section: {key: value}};
-# chosen from the measured speed-accuracy map (docs/reports/performance.md, section 5)
+# chosen from the measured speed-accuracy map (docs/reports/performance.md, section 5) and
+# the error-control measurements (section 7: "paper"'s tolerance 1e-6 gives time errors at
+# most those of the fixed rule dt_factor 0.02 on the speed-accuracy cases (a) and (c))
 ACCURACY_PRESETS = {
-    "draft": {"capsule": {"mesh_level": 2}, "time": {"dt_factor": 0.05}},
-    "paper": {"capsule": {"mesh_level": 2}, "time": {"dt_factor": 0.02}},
-    "converged": {"capsule": {"mesh_level": 3}, "time": {"dt_factor": 0.02}},
+    "draft": {"capsule": {"mesh_level": 2}, "time": {"tolerance": 1e-5}},
+    "paper": {"capsule": {"mesh_level": 2}, "time": {"tolerance": 1e-6}},
+    "converged": {"capsule": {"mesh_level": 3}, "time": {"tolerance": 1e-6}},
 }
 ACCURACY_KEY = "accuracy"
+# the message for a TOML text nested deeper than the reader (tomllib recurses) can go
+TOO_DEEP = "arrays or inline tables nested too deeply"
 
 
 class SceneError(ValueError):
@@ -328,6 +342,46 @@ class TimeSection(_Section):
         description="Guard: the run stops with an instability error when the membrane energy "
                     "per unit rest area exceeds this, in units of G.",
         json_schema_extra={"allowed": "a finite number > 0"})
+    tolerance: float = Field(
+        0.0,
+        description="Error-controlled stepping when > 0: the bound on the estimated local error "
+                    "of the node positions per unit time (AB3 - AB2 difference, largest over the "
+                    "nodes), in units of a per 1/gammadot; dt_factor and bending_dt_factor then "
+                    "cap the step (stability) and default to 0.08 and 0.4. 0 = the fixed rule "
+                    "dt = dt_factor Ca l_min.",
+        json_schema_extra={"allowed": "a finite number >= 0 (0 = fixed rule); needs scheme = \"ab2\""})
+
+    @model_validator(mode="before")
+    @classmethod
+    def _tolerance_caps(cls, data: Any) -> Any:
+        """Under a tolerance, the stability caps not given default to the error-controlled
+        ones (capsule_fem.stepping.control); the resolved scene lists them, so a resume
+        reproduces the run."""
+        if isinstance(data, dict) and isinstance(data.get("tolerance"), (int, float)) \
+                and not isinstance(data.get("tolerance"), bool) and data["tolerance"] > 0:
+            from capsule_fem.stepping.control import TOLERANCE_BENDING_DT_FACTOR, TOLERANCE_DT_FACTOR
+            data = {"dt_factor": TOLERANCE_DT_FACTOR, "bending_dt_factor": TOLERANCE_BENDING_DT_FACTOR,
+                    **data}
+        return data
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        """``tolerance`` is left out of the dump while it is 0 (the fixed rule), so a
+        fixed-rule scene's resolved TOML -- in scene.toml, the checkpoint and
+        diagnostics.h5 -- is the text it was before the key existed."""
+        d = handler(self)
+        if isinstance(d, dict) and not self.tolerance:
+            d.pop("tolerance", None)
+        return d
+
+    @field_validator("tolerance")
+    @classmethod
+    def _tol(cls, v: float, info: ValidationInfo) -> float:
+        v = _non_negative(v, note=" (0 = fixed rule)")
+        if v > 0 and info.data.get("scheme", "ab2") != "ab2":
+            raise ValueError(f'> 0 needs scheme = "ab2" (the error estimate is that of AB2), got '
+                             f'scheme = "{info.data["scheme"]}"')
+        return v
 
     @field_validator("t_end", "dt_factor", "bending_dt_factor", "max_volume_change",
                      "max_area_change", "max_energy")
@@ -580,6 +634,8 @@ def load_scene(path, overrides=None) -> Scene:
         data = tomllib.loads(path.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise SceneError(f"{path}: not valid TOML ({exc})") from None
+    except RecursionError:  # tomllib recurses into nested arrays and inline tables
+        raise SceneError(f"{path}: not valid TOML here ({TOO_DEEP})") from None
     data = apply_overrides(data, overrides)
     return parse_scene(data, source=str(path), base_dir=path.resolve().parent)
 
@@ -606,6 +662,8 @@ def scene_from_toml(text: str, source: str = "scene") -> Scene:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"{source}: not valid TOML ({exc})") from None
+    except RecursionError:
+        raise SceneError(f"{source}: not valid TOML here ({TOO_DEEP})") from None
     return parse_scene(data, source=source)
 
 

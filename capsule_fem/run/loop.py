@@ -1,7 +1,9 @@
 """One segment of a run: from its start (t = 0, or the checkpoint it resumes) to t_end.
 
 Each step: the adaptive dt (landing exactly on the next observer time), the integrator
-step, the guards; then the observers due at the new time.  A failing step saves the state
+step, the guards; then the observers due at the new time.  With ``time.tolerance > 0`` the
+dt is the error controller's (capsule_fem.stepping.control), capped by the same stability
+limits, and the distance to the next observer time is split into equal steps.  A failing step saves the state
 before it as ``last_good.npz``; a failing observer saves the last recorded state.
 """
 from __future__ import annotations
@@ -24,6 +26,7 @@ from capsule_fem.rundir.names import (
     SUMMARY,
     VTK_DIR,
 )
+from capsule_fem.stepping.control import land_in_equal_steps, propose_step
 from capsule_fem.stepping.guards import Guards, InstabilityError
 from capsule_fem.stepping.integrators import make_integrator
 from capsule_fem.stepping.timestep import land_on_event, time_step
@@ -37,6 +40,22 @@ __all__ = ["Segment", "Snapshot", "OUTPUT_FLUSH_S"]
 
 # wall seconds between block writes of diagnostics rows and VTK collection listings
 OUTPUT_FLUSH_S = 2.0
+
+
+# the error controller's part of the AB2 history (v_{n-2}, h_{n-2}), stored in the
+# checkpoint's extra arrays under these names (absent under the fixed rule)
+_CONTROLLER_ARRAYS = {"v_prev2": "ab2_v_prev2", "dt_prev2": "ab2_dt_prev2"}
+
+
+def _controller_arrays(history: dict) -> dict:
+    return {a: np.asarray(history[k], dtype=np.float64)
+            for k, a in _CONTROLLER_ARRAYS.items() if history.get(k) is not None}
+
+
+def _controller_history(arrays: dict) -> dict:
+    if arrays.get("ab2_v_prev2") is None:
+        return {}
+    return {"v_prev2": arrays["ab2_v_prev2"], "dt_prev2": float(arrays["ab2_dt_prev2"])}
 
 
 class Snapshot(NamedTuple):
@@ -64,7 +83,13 @@ class Segment:
         x0 = model.reference.points
         self.V0 = run.V0 = enclosed_volume(x0, tri)
         self.A0 = run.A0 = surface_area(x0, tri)
-        self.integ = make_integrator(sc.time.scheme)
+        self.tolerance = float(sc.time.tolerance)
+        self.integ = make_integrator(sc.time.scheme, error_control=self.tolerance > 0)
+        if self.tolerance > 0:
+            # the error norm over the membrane nodes: a drop's separately tracked markers
+            # are passive (and re-projected onto the surface after every step)
+            self.integ.error_rows = model.n_nodes
+        self.limits = {}      # error control: how many steps each limit set (summary)
         self.guards = Guards(tri, self.V0, self.A0, sc.time.max_volume_change,
                              sc.time.max_area_change, sc.time.max_energy, sc.time.dt_factor)
         self._start_state()
@@ -76,7 +101,7 @@ class Segment:
         if run.resume:
             ck = run.resume_checkpoint
             self.state, self.t, self.step, self.dt = ck["state"], ck["t"], ck["step"], ck["dt"]
-            self.integ.restore(ck["history"])
+            self.integ.restore({**ck["history"], **_controller_history(ck["arrays"])})
             model.restore_solver_state(ck["arrays"].get("solver_w"))
             self.wall_before = ck["wall_s"]
             self._resume_events = ck["events"]
@@ -146,7 +171,7 @@ class Segment:
         save_checkpoint(self.out / name, state=snap.state, t=snap.t, dt=snap.dt, step=snap.step,
                         scene_toml=self.run.scene_toml, history=snap.history, events=snap.events,
                         wall_s=self.wall_before + time.perf_counter() - self.wall0,
-                        arrays={"solver_w": snap.solver_w})
+                        arrays={"solver_w": snap.solver_w, **_controller_arrays(snap.history)})
         if name == CHECKPOINT:
             self.last_checkpoint_t = snap.t
 
@@ -168,9 +193,18 @@ class Segment:
         dt_ad, limit = time_step(l_min, model.capillary_number, sc.time.dt_factor,
                                  model.bending_modulus, sc.time.bending_dt_factor, sc.time.max_dt)
         t_ev = min([ob.schedule.next_time for ob in self.observers] + [sc.time.t_end])
-        h, lands = land_on_event(t, dt_ad, t_ev)
         before = Snapshot(state, t, self.step, self.dt, self.integ.history(),
                           self.event_indices(), model.solver_state())
+        if self.tolerance > 0.0:
+            # v_n first: the error estimate of the step depends on h through a known
+            # polynomial, so the controller picks h before the step (no rejections)
+            v = self.integ.velocity_at(model.state_velocity, state, t)
+            dt_ad, limit = propose_step(dt_ad, limit, self.integ.second_difference_norm(v),
+                                        self.integ.dt_prev, self.tolerance)
+            self.limits[limit] = self.limits.get(limit, 0) + 1
+            h, lands = land_in_equal_steps(t, dt_ad, t_ev)
+        else:
+            h, lands = land_on_event(t, dt_ad, t_ev)
         try:
             new = self.integ.step(model.state_velocity, state, t, h)
             t_new = t_ev if lands else t + h
@@ -249,6 +283,10 @@ class Segment:
         wall = run.wall_s
         run.summary = summarise(out, self.scene, steps=self.step, wall_s=wall, V0=self.V0,
                                 evaluations=self.integ.evaluations)
+        if self.tolerance > 0.0:
+            # what set the error-controlled steps of this segment (tolerance, growth, shrink,
+            # start, shear, bending, max_dt), counted before landing on events
+            run.summary["step_limits"] = dict(sorted(self.limits.items()))
         if run.initial_state_from is not None:
             run.summary["initial_state_from"] = str(run.initial_state_from)
         write_json_atomic(out / SUMMARY, run.summary)

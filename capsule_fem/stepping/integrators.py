@@ -20,6 +20,11 @@ Integrators (one small interface, :class:`Integrator`)
 Both keep their history in plain arrays returned by ``history()`` and restored by
 ``restore()``, so a checkpoint can hold it and a resumed run continues bit-identically.
 
+Under error control (``time.tolerance > 0``, ``AB2(error_control=True)``) AB2 also keeps
+v_{n-2} and h_{n-2} (in ``history()`` as ``v_prev2`` / ``dt_prev2``), and the loop
+evaluates v_n first (:meth:`AB2.velocity_at`) to choose the step from the AB3 - AB2
+estimate of :mod:`capsule_fem.stepping.control`; the step then reuses that evaluation.
+
 The oscillation guard of :class:`AB2` is described in :mod:`capsule_fem.stepping.guards`.
 """
 from __future__ import annotations
@@ -87,16 +92,48 @@ class AB2(Integrator):
     order = 2
     evaluations_per_step = 1
 
-    def __init__(self):
+    def __init__(self, error_control: bool = False):
         super().__init__()
         self.v_prev = None
         self.dt_prev = None
         self._dv_prev = None   # v_{n-1} - v_{n-2}, for the oscillation guard
         self._streak = 0       # consecutive steps that looked like a step-scale oscillation
+        # error control (capsule_fem.stepping.control): v_{n-2} and h_{n-2} are kept too, and
+        # the loop may evaluate v_n before choosing the step (velocity_at)
+        self.error_control = error_control
+        self.error_rows = None  # rows of the state the estimate's norm is taken over (None: all)
+        self.v_prev2 = None
+        self.dt_prev2 = None
+        self._pending = None   # (x, t, f(x, t)) from velocity_at, used by the next step
 
-    def step(self, f, x, t, dt):
+    def velocity_at(self, f, x, t):
+        """v_n = f(x, t), evaluated before the step is chosen; the next :meth:`step` from the
+        same ``x`` (the same object) and ``t`` uses it instead of evaluating again."""
         v = f(x, t)
         self.evaluations += 1
+        self._pending = (x, t, v)
+        return v
+
+    def second_difference_norm(self, v) -> float | None:
+        """max over rows of |d2| from v_n = ``v`` and the history (None before two steps)."""
+        if self.v_prev2 is None:
+            return None
+        from .control import second_difference_norm
+        k = self.error_rows
+        if k is None:
+            return second_difference_norm(v, self.v_prev, self.v_prev2, self.dt_prev, self.dt_prev2)
+        return second_difference_norm(v[:k], self.v_prev[:k], self.v_prev2[:k], self.dt_prev,
+                                      self.dt_prev2)
+
+    def step(self, f, x, t, dt):
+        pending, self._pending = self._pending, None
+        if pending is not None and pending[0] is x and pending[1] == t:
+            v = pending[2]
+        else:
+            v = f(x, t)
+            self.evaluations += 1
+        if self.error_control:
+            self.v_prev2, self.dt_prev2 = self.v_prev, self.dt_prev
         if self.v_prev is None:
             k2 = f(x + dt * v, t + dt)
             self.evaluations += 1
@@ -148,13 +185,22 @@ class AB2(Integrator):
     def history(self) -> dict:
         if self.v_prev is None:
             return {}
-        return {"v_prev": self.v_prev.copy(), "dt_prev": self.dt_prev}
+        h = {"v_prev": self.v_prev.copy(), "dt_prev": self.dt_prev}
+        if self.error_control and self.v_prev2 is not None:
+            h.update(v_prev2=self.v_prev2.copy(), dt_prev2=self.dt_prev2)
+        return h
 
     def restore(self, history: dict) -> None:
         if history and history.get("v_prev") is not None:
             self.v_prev = np.array(history["v_prev"], dtype=np.float64)
             self.dt_prev = float(history["dt_prev"])
             self._dv_prev, self._streak = None, 0
+            if self.error_control and history.get("v_prev2") is not None:
+                self.v_prev2 = np.array(history["v_prev2"], dtype=np.float64)
+                self.dt_prev2 = float(history["dt_prev2"])
+            else:
+                self.v_prev2 = self.dt_prev2 = None
+            self._pending = None
         else:
             self.reset()
 
@@ -163,12 +209,18 @@ class AB2(Integrator):
         self.dt_prev = None
         self._dv_prev = None
         self._streak = 0
+        self.v_prev2 = None
+        self.dt_prev2 = None
+        self._pending = None
 
 
-def make_integrator(scheme: str) -> Integrator:
-    """``"ab2"`` or ``"rk2"``."""
+def make_integrator(scheme: str, error_control: bool = False) -> Integrator:
+    """``"ab2"`` or ``"rk2"``; ``error_control`` (AB2 only) keeps the history the error
+    estimate of :mod:`capsule_fem.stepping.control` needs."""
     if scheme == "ab2":
-        return AB2()
+        return AB2(error_control)
+    if error_control:
+        raise ValueError('time.tolerance needs time.scheme = "ab2"')
     if scheme == "rk2":
         return RK2()
     raise ValueError(f'time.scheme must be "ab2" or "rk2", got {scheme!r}')

@@ -19,6 +19,10 @@ between 0.1, 0.2 and 0.4 and is off by 1% at 0.8 (ringing near the limit).  The
 default ``bending_dt_factor = 0.2`` keeps a factor of 4 to the measured limit:
 
     dt = min(dt_factor Ca l_min, bending_dt_factor Ca l_min^3 / kB, max_dt).
+
+Under ``time.tolerance > 0`` the same three limits cap the error-controlled step of
+:mod:`capsule_fem.stepping.control` (with dt_factor 0.08 and bending_dt_factor 0.4 unless
+the scene sets them, below the limits measured in docs/reports/stability.md section 3).
 """
 from __future__ import annotations
 

@@ -1,0 +1,126 @@
+"""Error-controlled time stepping (``time.tolerance > 0``): the local error estimate of AB2
+and the step-size controller.
+
+Estimate: the AB3 - AB2 difference (an embedded pair that costs no evaluation)
+-----------------------------------------------------------------------------
+At t_n the integrator holds v_n, v_{n-1}, v_{n-2} (node velocities at t_n, t_n - h1,
+t_n - h1 - h2).  AB2 integrates the line through the last two over [t_n, t_n + h]; AB3
+the parabola through all three.  They differ by the second divided difference
+``d2 = [(v_n - v_{n-1}) / h1 - (v_{n-1} - v_{n-2}) / h2] / (h1 + h2)`` times
+``int_0^h s (s + h1) ds``::
+
+    est(h) = |d2| (h^3 / 3 + h1 h^2 / 2)
+
+which is, to leading order, the local truncation error of the AB2 step itself
+(``int_0^h (v - line) ds = v''/2 int_0^h s (s + h1) ds + O(h^4)``, and ``d2 -> v''/2``;
+at constant step it is the classical (5/12) h^3 x''').  The AB2 - AB1 difference,
+``h^2 / 2 |(v_n - v_{n-1}) / h1|``, was not used: it is the error of the first-order
+Euler step, one order larger than the error of the step taken, so a tolerance on it
+would not mean the error of the run and would over-restrict the step by a factor that
+changes with the dynamics.  The norm is the largest Euclidean length over the rows of the
+state (nodes and tracked markers), in units of a (the equal-volume sphere radius).
+
+Tolerance: error per unit time
+------------------------------
+``time.tolerance`` bounds ``est(h) / h``: the local displacement error of any node per
+unit of simulated time, in units of a per 1/gammadot.  Per unit time (rather than per
+step) the global error of a run to t_end stays near ``tolerance x t_end`` whatever the
+number of steps, and halves when the tolerance halves (AB2: est / h ~ h^2).
+
+Controller
+----------
+The estimate depends on h only through the known polynomial above (v_n, v_{n-1}, v_{n-2}
+are known before the step), so the step is chosen a priori, with no rejected steps: the
+largest h with ``|d2| (h^2 / 3 + h1 h / 2) <= SAFETY x tolerance``,
+
+    h_err = 2 c / (b + sqrt(b^2 + 4 c / 3)),   b = h1 / 2,   c = SAFETY tolerance / |d2|,
+
+then ``h = min(max(min(h_err, GROW h1), SHRINK h1), stability caps)``: consecutive steps
+change by at most a factor 2 either way (AB2's variable-step weights
+``(1 + r/2, -r/2)`` with r in [1/2, 2]; the real-axis stability bound of AB2 is
+``lambda h <= 2 / (1 + r)``, so a growing step is the dangerous direction), and the
+stability caps of :func:`capsule_fem.stepping.timestep.time_step` (shear ``dt_factor Ca
+l_min``, bending ``bending_dt_factor Ca l_min^3 / kB``, ``max_dt``) are never exceeded.
+When the shrink limit binds, the step is larger than h_err and the tolerance is exceeded
+for that step (the next one shrinks further).  The first two steps (no second difference
+yet) take ``START_FRACTION`` of the caps.
+
+Landing on events: :func:`land_in_equal_steps` divides the distance to the next
+observer time into equal steps no longer than h, so the remaining distance stays a
+multiple of the step and steps do not jump at the event.
+
+The controller's state is the integrator's history (v_{n-1}, v_{n-2}, h1, h2), which the
+checkpoint holds; a resumed run is bit-identical to an uninterrupted one.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["SAFETY", "GROW", "SHRINK", "START_FRACTION", "TOLERANCE_DT_FACTOR",
+           "TOLERANCE_BENDING_DT_FACTOR", "second_difference_norm", "error_estimate",
+           "error_step", "propose_step", "land_in_equal_steps"]
+
+SAFETY = 0.8
+GROW = 2.0
+SHRINK = 0.5
+START_FRACTION = 0.25
+# stability caps used under a tolerance unless the scene gives dt_factor / bending_dt_factor:
+# below the limits measured in docs/reports/stability.md section 3 (shear c_s in
+# [0.113, 0.135) at levels 2-3, [0.095, 0.113) at level 4; bending c_b in [0.8, 0.95) at
+# level 2, [0.67, 0.8) at level 3, [0.57, 0.67) at level 4)
+TOLERANCE_DT_FACTOR = 0.08
+TOLERANCE_BENDING_DT_FACTOR = 0.4
+
+
+def second_difference_norm(v, v1, v2, h1: float, h2: float) -> float:
+    """max over rows of |d2|, d2 = [(v - v1) / h1 - (v1 - v2) / h2] / (h1 + h2)."""
+    d2 = ((v - v1) / h1 - (v1 - v2) / h2) / (h1 + h2)
+    d2 = np.asarray(d2, dtype=np.float64)
+    if d2.ndim >= 2:
+        return float(np.sqrt(np.einsum("ij,ij->i", d2.reshape(d2.shape[0], -1),
+                                       d2.reshape(d2.shape[0], -1))).max())
+    return float(np.abs(d2).max())
+
+
+def error_estimate(d2_norm: float, h: float, h1: float) -> float:
+    """est(h) = |d2| (h^3 / 3 + h1 h^2 / 2): the local error of an AB2 step of size h."""
+    return d2_norm * (h ** 3 / 3.0 + 0.5 * h1 * h * h)
+
+
+def error_step(d2_norm: float, h1: float, tolerance: float, safety: float = SAFETY) -> float:
+    """The largest h with error_estimate(d2_norm, h, h1) / h <= safety * tolerance."""
+    if d2_norm <= 0.0 or not math.isfinite(d2_norm):
+        return math.inf if d2_norm == 0.0 else 0.0
+    b = 0.5 * h1
+    c = safety * tolerance / d2_norm
+    return 2.0 * c / (b + math.sqrt(b * b + 4.0 * c / 3.0))
+
+
+def propose_step(cap: float, cap_limit: str, d2_norm: float | None, h_prev: float | None,
+                 tolerance: float) -> tuple[float, str]:
+    """(h, what set it): "tolerance", "growth" / "shrink" (the ratio limits), "start", or the
+    cap's own name ("shear", "bending", "max_dt")."""
+    if h_prev is None or h_prev <= 0.0:
+        h, limit = START_FRACTION * cap, "start"
+    elif d2_norm is None:
+        h, limit = min(h_prev, GROW * h_prev), "start"
+    else:
+        h, limit = error_step(d2_norm, h_prev, tolerance), "tolerance"
+        if h > GROW * h_prev:
+            h, limit = GROW * h_prev, "growth"
+        elif h < SHRINK * h_prev:
+            h, limit = SHRINK * h_prev, "shrink"
+    if cap <= h:
+        h, limit = cap, cap_limit
+    return h, limit
+
+
+def land_in_equal_steps(t: float, h: float, t_event: float) -> tuple[float, bool]:
+    """``(dt_used, lands)``: the distance to ``t_event`` in equal steps no longer than h."""
+    remaining = t_event - t
+    if remaining <= h * (1.0 + 1e-12):
+        return remaining, True
+    n = math.ceil(remaining / h * (1.0 - 1e-12))
+    return remaining / n, False
