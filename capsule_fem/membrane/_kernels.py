@@ -13,11 +13,14 @@ Law codes (see :mod:`capsule_fem.membrane.laws`): 0 Skalak (params[0] = C), 1 ne
 would race under ``prange`` without a triangle colouring (benchmarks/membrane.py times
 the serial kernels; a parallel variant was not measured).
 
-Arguments are grouped by concern in named tuples (Numba passes them as heterogeneous
-tuples): :class:`Reference` (connectivity and reference state), :class:`LawParams`,
-:class:`CurvatureArrays` (the Meyer geometry), :class:`BendingWork` (bending modulus, load
-kind, c0 and work arrays; ``None`` when there is no bending, which Numba compiles
-separately) and :class:`Loads` (the outputs).
+Arguments are grouped by concern: :class:`Reference` (connectivity and reference state),
+:class:`LawParams`, :class:`CurvatureArrays` (the Meyer geometry), :class:`BendingWork`
+(bending modulus, load kind, c0 and work arrays; ``None`` when there is no bending, which
+Numba compiles separately) and :class:`Loads` (the outputs).  The named tuples define each
+group's layout; the kernels take a group as a tuple in that field order and unpack it
+positionally on entry (a NamedTuple or a plain tuple both work).  The callers build them once
+and pass plain tuples: Numba types a plain tuple of arrays on its fast path, a named tuple
+field by field in Python on every call.
 """
 from __future__ import annotations
 
@@ -113,11 +116,8 @@ def shear_forces(x, ref, law, force, lumped):
     F = sum_a x_a b_a^T (3x2), C = F^T F, I1 = tr C - 2, I2 = det C - 1,
     P = 2 F (W1 1 + W2 adj C), f_a = -A0 P b_a.  The current area is J A0, J = sqrt(det C).
     """
-    tri = ref.tri
-    area0 = ref.area0
-    grad0 = ref.grad0
-    code = law.code
-    params = law.params
+    tri, area0, grad0 = ref        # Reference
+    code, params = law             # LawParams
     n = x.shape[0]
     for i in range(n):
         force[i, 0] = 0.0
@@ -185,8 +185,8 @@ def lumped_areas(x, tri, lumped):
 @njit(cache=True)
 def curvature_geometry(x, tri, geo, zi, wrap):
     """Meyer et al. (2003) discrete operators on the current surface, written to the
-    :class:`CurvatureArrays` geo (below amix = geo.mixed_area, nrm = geo.normal, nlen =
-    geo.normal_length), all overwritten.
+    :class:`CurvatureArrays` geo (unpacked as cot, amix, lap, nrm, nlen, deficit; its twoH and
+    gauss are not touched unless passed as zi, wrap), all overwritten.
 
     cot (M, 3): cotangent of the angle at each corner.
     amix (N,): mixed Voronoi area of each node.
@@ -196,12 +196,7 @@ def curvature_geometry(x, tri, geo, zi, wrap):
     deficit (N,): angle deficit 2 pi - sum of corner angles.
     zi, wrap (N,): scratch (imaginary part of the angle product, number of wraps).
     """
-    cot = geo.cot
-    amix = geo.mixed_area
-    lap = geo.lap
-    nrm = geo.normal
-    nlen = geo.normal_length
-    deficit = geo.deficit
+    cot, amix, lap, nrm, nlen, deficit, twoH, gauss = geo      # CurvatureArrays
     n = x.shape[0]
     for i in range(n):
         amix[i] = 0.0
@@ -317,12 +312,7 @@ def curvature_geometry(x, tri, geo, zi, wrap):
 def curvatures(x, tri, geo):
     """Mean curvature 2H = (Delta_s x) . n and Gaussian curvature (angle deficit / A_mixed),
     with the rest of the :class:`CurvatureArrays` geo."""
-    twoH = geo.twoH
-    gauss = geo.gauss
-    lap = geo.lap
-    nrm = geo.normal
-    amix = geo.mixed_area
-    deficit = geo.deficit
+    cot, amix, lap, nrm, nlen, deficit, twoH, gauss = geo      # CurvatureArrays
     curvature_geometry(x, tri, geo, twoH, gauss)  # 2H, K: scratch
     for i in range(x.shape[0]):
         twoH[i] = (lap[i, 0] * nrm[i, 0] + lap[i, 1] * nrm[i, 1] + lap[i, 2] * nrm[i, 2]) / amix[i]
@@ -334,11 +324,8 @@ def bending_energy(x, tri, bend):
     """kb/2 sum_i A_i (2H_i + c0_i)^2 (mixed areas A_i): the energy bending_forces returns,
     by the same arithmetic, without the forces (for diagnostics; bend: :class:`BendingWork`,
     its curvature arrays overwritten)."""
-    kb = bend.kb
-    c0 = bend.c0
-    geo = bend.geo
-    twoH = geo.twoH
-    amix = geo.mixed_area
+    kb, kind, c0, geo, phi, lphi, wn, vn, beta = bend          # BendingWork
+    cot, amix, lap, nrm, nlen, deficit, twoH, gauss = geo      # CurvatureArrays
     curvatures(x, tri, geo)
     energy = 0.0
     for i in range(x.shape[0]):
@@ -371,16 +358,8 @@ def bending_forces(x, tri, bend, weight, force):
     area, so that force / lumped area is the Meyer load itself.
     Energy = kb/2 sum_i A_i phi_i^2 with the mixed areas A_i.
     """
-    kb = bend.kb
-    c0 = bend.c0
-    phi = bend.phi
-    lphi = bend.lphi
-    geo = bend.geo
-    cot = geo.cot
-    amix = geo.mixed_area
-    nrm = geo.normal
-    twoH = geo.twoH
-    gauss = geo.gauss
+    kb, kind, c0, geo, phi, lphi, wn, vn, beta = bend          # BendingWork
+    cot, amix, lap, nrm, nlen, deficit, twoH, gauss = geo      # CurvatureArrays
     curvatures(x, tri, geo)
     n = x.shape[0]
     for i in range(n):
@@ -419,19 +398,8 @@ def bending_gradient_forces(x, tri, bend, force):
     (cotangents, edge vectors, the cross product c_t), differentiated here by hand.
     Work arrays: wn (N, 3) = w_i n_i, vn (N, 3) = w_i v_i, beta (N,).
     """
-    kb = bend.kb
-    c0 = bend.c0
-    phi = bend.phi
-    wn = bend.wn
-    vn = bend.vn
-    beta = bend.beta
-    geo = bend.geo
-    cot = geo.cot
-    amix = geo.mixed_area
-    lap = geo.lap
-    nrm = geo.normal
-    nlen = geo.normal_length
-    twoH = geo.twoH
+    kb, kind, c0, geo, phi, lphi, wn, vn, beta = bend          # BendingWork
+    cot, amix, lap, nrm, nlen, deficit, twoH, gauss = geo      # CurvatureArrays
     curvatures(x, tri, geo)
     n = x.shape[0]
     energy = 0.0
@@ -634,17 +602,17 @@ def membrane_force_density(x, ref, law, bending, out):
     3 the pointwise load with its net force and torque removed (:func:`remove_rigid_load`;
     the shear forces are balanced already, so only the bending load's error is removed).
     """
-    force = out.force
-    lumped = out.lumped
-    density = out.density
+    force, lumped, density = out   # Loads
+    tri = ref[0]                   # Reference.tri
     shear_forces(x, ref, law, force, lumped)
     if bending is not None:
-        if bending.kind == 1 or bending.kind == 3:
-            bending_forces(x, ref.tri, bending, lumped, force)
-            if bending.kind == 3:
+        kind = bending[1]          # BendingWork.kind
+        if kind == 1 or kind == 3:
+            bending_forces(x, tri, bending, lumped, force)
+            if kind == 3:
                 remove_rigid_load(x, force)
-        elif bending.kind == 2:
-            bending_gradient_forces(x, ref.tri, bending, force)
+        elif kind == 2:
+            bending_gradient_forces(x, tri, bending, force)
     for i in range(x.shape[0]):
         inv = 1.0 / lumped[i]
         density[i, 0] = force[i, 0] * inv

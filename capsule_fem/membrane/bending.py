@@ -73,9 +73,10 @@ class Curvatures:
         self.deficit = np.empty(n_points)      # angle deficit
         self.twoH = np.empty(n_points)         # 2H (sphere: -2/R)
         self.gauss = np.empty(n_points)        # K
-        # the same arrays as the kernels' argument group
-        self.arrays = _k.CurvatureArrays(self.cot, self.mixed_area, self.lap, self.normal,
-                                         self.normal_length, self.deficit, self.twoH, self.gauss)
+        # the same arrays as the kernels' argument group (a plain tuple: see _kernels)
+        self.arrays = tuple(_k.CurvatureArrays(self.cot, self.mixed_area, self.lap, self.normal,
+                                               self.normal_length, self.deficit, self.twoH,
+                                               self.gauss))
 
     @property
     def mean(self):
@@ -134,12 +135,12 @@ class Helfrich:
         self.wn = np.empty((n, 3))
         self.vn = np.empty((n, 3))
         self.beta = np.empty(n)
-        self._ws = _k.BendingWork(self.bending_modulus, self.kind, self.c0, self.work.arrays,
-                                  self.phi, self.lphi, self.wn, self.vn, self.beta)
+        self._ws = tuple(_k.BendingWork(self.bending_modulus, self.kind, self.c0, self.work.arrays,
+                                        self.phi, self.lphi, self.wn, self.vn, self.beta))
 
     def workspace(self):
-        """The bending argument group of the membrane kernels (``_kernels.BendingWork``:
-        modulus, load kind, c0 and the work arrays above)."""
+        """The bending argument group of the membrane kernels: a tuple in the layout of
+        ``_kernels.BendingWork`` (modulus, load kind, c0 and the work arrays above)."""
         return self._ws
 
     def energy(self, x):

@@ -67,10 +67,11 @@ class Membrane:
         self._force = np.empty((n, 3))
         self._density = np.empty((n, 3))
         self._lumped = np.empty(n)
-        # the fused kernel's argument groups (membrane._kernels)
-        self._reference = _k.Reference(self.triangles, ref.area0, ref.grad0)
-        self._law = _k.LawParams(np.int64(law.kernel_code), np.ascontiguousarray(law.kernel_params, float))
-        self._loads = _k.Loads(self._force, self._lumped, self._density)
+        # the fused kernel's argument groups, as plain tuples (see membrane._kernels)
+        self._reference = tuple(_k.Reference(self.triangles, ref.area0, ref.grad0))
+        self._law = tuple(_k.LawParams(np.int64(law.kernel_code),
+                                       np.ascontiguousarray(law.kernel_params, float)))
+        self._loads = tuple(_k.Loads(self._force, self._lumped, self._density))
         if kb > 0:
             self.bending = Helfrich(self.points0, self.triangles, kb, spontaneous_curvature,
                                     bending_force)

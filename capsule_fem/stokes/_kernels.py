@@ -52,8 +52,11 @@ FOUR_PI = 4.0 * np.pi
 
 
 # ---------------------------------------------------------------------------------------------
-# argument groups: named tuples of arrays (Numba passes them as heterogeneous tuples), one per
-# concern, built once by the solver (Surface once per call: its points change)
+# Argument groups, one per concern.  The named tuples below define each group's layout; the
+# kernels take a group as a tuple in that field order and unpack it positionally on entry
+# (a NamedTuple or a plain tuple both work).  The solver builds them once (Surface once per
+# call: its points change) and passes plain tuples: Numba types a plain tuple of arrays on
+# its fast path, a named tuple field by field in Python on every call.
 # ---------------------------------------------------------------------------------------------
 class Surface(NamedTuple):
     """The P1 surface of one call: points x (N, 3), triangles tris (M, 3) (outward CCW) and
@@ -220,11 +223,7 @@ def _self_target(i, x, tris, rule, f, nu, ci, vertex_rule):
     """Self-triangle correction of node i for the density f - ci nu (see
     stokeslet_self_correction); vertex_rule = False leaves out the vertex-rule subtraction
     (the fused single layer, whose point sum skips the target's 1-ring instead)."""
-    ptr = rule.ptr
-    ring_tri = rule.tri
-    ring_corner = rule.corner
-    gv = rule.gv
-    gw = rule.gw
+    ptr, ring_tri, ring_corner, gv, gw = rule     # SelfRule
     nq = gv.shape[0]
     s0 = 0.0; s1 = 0.0; s2 = 0.0
     # density at the target vertex (its normal part is removed when ci is the target's
@@ -288,10 +287,7 @@ def near_points(x, tris, f, nu, near):
     w_p nu(x_p) (6-8), w_p the rule's weight times the Jacobian and f, nu the P1
     interpolants; area3[t] = A_t / 3.  These do not depend on the target, so they are made once
     per call instead of once per (target, triangle).  Serial: O(M)."""
-    gu = near.gu
-    gw = near.gw
-    area3 = near.area3
-    P = near.points
+    nptr, near_tc, near_slot, nnptr, nnode, ring1, wsub, area3, P, gu, gw = near   # NearRule
     nq = gu.shape[0]
     nq2 = nq * nq
     if P.shape[0] == 0:   # no near triangles (near_rings = 0)
@@ -340,8 +336,8 @@ def near_points(x, tris, f, nu, near):
 @njit(cache=True, fastmath=True)
 def _near_target(i, x, near, f, nu, ci, skip_ring1):
     """Near-triangle correction of node i for the single layer of the density f - ci nu
-    (near: :class:`NearRule`; below near_tc = near.tc, near_slot = near.slot, nnptr =
-    near.node_ptr, nnode = near.node, P = near.points).
+    (near: :class:`NearRule`, unpacked as ptr, near_tc, near_slot, nnptr, nnode, ring1,
+    wsub, area3, P, gu, gw).
 
     near_tc[k] = 3 t + c: the k-th near triangle t of node i and the corner c nearest the
     target (chosen once by the caller), whose Duffy map from that corner gives the rule's
@@ -357,16 +353,8 @@ def _near_target(i, x, near, f, nu, ci, skip_ring1):
     triangles, so their vertex-rule weight is their whole lumped area, and the fused single
     layer leaves them out of its point sum instead).
     """
-    ptr = near.ptr
-    near_tc = near.tc
-    near_slot = near.slot
-    nnptr = near.node_ptr
-    nnode = near.node
-    ring1 = near.ring1
-    wsub = near.wsub
-    area3 = near.area3
-    P = near.points
-    nq2 = near.gu.shape[0] * near.gu.shape[0]
+    ptr, near_tc, near_slot, nnptr, nnode, ring1, wsub, area3, P, gu, gw = near   # NearRule
+    nq2 = gu.shape[0] * gu.shape[0]
     s0 = 0.0; s1 = 0.0; s2 = 0.0
     xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
     m0 = nnptr[i]
@@ -471,25 +459,23 @@ def single_layer(surf, f, load, rule, near, skip, out):
     parallel launch; same arithmetic as stokeslet_sum + the two corrections).
 
     surf: :class:`Surface` (x, w, a current); rule: :class:`SelfRule`; near:
-    :class:`NearRule`; skip: :class:`PointSkip`.  load (:class:`NormalLoad`): kind 0 = plain
-    S[f] (c = 0); 1 / 2 = normal-load subtraction with the unit / lumped
+    :class:`NearRule`; skip: :class:`PointSkip`.  load (:class:`NormalLoad`): kind
+    (``subtract`` below) 0 = plain S[f] (c = 0); 1 / 2 = normal-load subtraction with the unit / lumped
     nodal normal field nu = normal_field(w, a) and c_i = normal_load(f, nu) (both written to
     the work arrays load.nu, load.c).  Then out_i = S[f](x_i) - c_i S[nu](x_i), which is consistent
     because S[n] = 0 at the points of a closed surface (Pozrikidis 1992): the subtracted density
     has no normal part at the target, which removes the O(h) far-field vertex-rule error of the
     normal load, and a uniform normal load c nu gives exactly zero.
     """
-    x = surf.x
-    tris = surf.tris
-    w = surf.w
-    nu = load.nu
-    c = load.c
+    x, tris, w, a = surf                   # Surface
+    subtract, nu, c = load                 # NormalLoad
+    skip_ptr, skip_node, ring_skipped = skip   # PointSkip
     n = x.shape[0]
-    if load.kind == 0:
+    if subtract == 0:
         c[:] = 0.0
         nu[:, :] = 0.0
     else:
-        normal_field(w, surf.a, load.kind == 1, nu)
+        normal_field(w, a, subtract == 1, nu)
         normal_load(f, nu, c)
     # pre-weighted densities: the pair loop then costs the floor's arithmetic + 3 FMAs
     wf = np.empty((n, 3))
@@ -498,11 +484,8 @@ def single_layer(surf, f, load, rule, near, skip, out):
         for k in range(3):
             wf[j, k] = w[j] * f[j, k]
             wn[j, k] = w[j] * nu[j, k]
-    if near.tc.shape[0] > 0:
+    if near[1].shape[0] > 0:               # NearRule.tc: any near triangles
         near_points(x, tris, f, nu, near)
-    skip_ptr = skip.ptr
-    skip_node = skip.node
-    ring_skipped = skip.ring_skipped
     for i in prange(n):
         xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
         ci = c[i]
@@ -592,11 +575,7 @@ def deflated_operator(op, ku, u, out):
     """out = u - kappa (D u - N u + P u) with D u = ku / (4 pi) - u (ku = K[u]),
     N u = nv (a . u) / (a . nv) (normal-mode deflation), P u = V V^T W u (rigid modes);
     op: :class:`DeflatedOperator` (a, nv, w, V, kappa used)."""
-    a = op.a
-    nv = op.nv
-    w = op.w
-    V = op.V
-    kappa = op.kappa
+    x, a3, a, nv, w, V, kappa = op         # DeflatedOperator
     m = u.shape[0]
     au = 0.0
     an = 0.0
@@ -624,8 +603,7 @@ def _deflated_apply(op, mat, u, ku, out):
     scratch (3N,).  Inlined, so that its prange loops become parallel loops of the caller
     (calling a separately compiled parallel kernel from compiled code slowed every later
     parallel launch under the OpenMP layer)."""
-    x = op.x
-    a3 = op.a3
+    x, a3, a, nv, w, V, kappa = op         # DeflatedOperator
     n = x.shape[0]
     if mat is not None:
         m3 = mat.shape[0]

@@ -200,6 +200,9 @@ class StokesSolver:
         self._w = np.zeros(n)
         self._a = np.zeros((n, 3))
         self._load = NormalLoad(self._subtract, np.zeros((n, 3)), np.zeros(n))
+        # the fused single layer's groups as plain tuples (see stokes._kernels)
+        self._single_layer_groups = tuple(tuple(g) for g in (self._load, self._self_rule, self._near,
+                                                             self._skip))
         self._out = np.zeros((n, 3))
         self._mat = np.zeros((3 * n, 3 * n)) if (self.dense and lam != 1.0) else None
         self._V = np.zeros((3 * n, 6))
@@ -210,28 +213,28 @@ class StokesSolver:
 
     # ------------------------------------------------------------------ geometry
     def _geometry(self, points):
-        """The kernels' Surface of ``points``, its nodal geometry (w, a) made current."""
         x = np.ascontiguousarray(points, dtype=np.float64)
         if x.shape != (self.n_points, 3):
             raise ValueError(f"points must have shape ({self.n_points}, 3), got {x.shape}")
         bk.nodal_geometry(x, self.triangles, self._w, self._a)
-        return Surface(x, self.triangles, self._w, self._a)
+        return x
 
     # ------------------------------------------------------------------ operators
-    def _single_layer_raw(self, surf, f):
+    def _single_layer_raw(self, x, f):
         """Int G . f dS at the nodes (no prefactor), with the normal load subtracted when
-        enabled: S[f](x_i) - c_i S[nu](x_i); surf from _geometry (current)."""
+        enabled: S[f](x_i) - c_i S[nu](x_i); geometry must be current."""
         f = np.ascontiguousarray(f, dtype=np.float64)
         if self.backend == "fmm":
-            return self._single_layer_fmm(surf, f)
+            return self._single_layer_fmm(x, f)
         out = np.empty((self.n_points, 3))
-        bk.single_layer(surf, f, self._load, self._self_rule, self._near, self._skip, out)
+        surf = tuple(Surface(x, self.triangles, self._w, self._a))
+        load, rule, near, skip = self._single_layer_groups
+        bk.single_layer(surf, f, load, rule, near, skip, out)
         return out
 
-    def _single_layer_fmm(self, surf, f):
+    def _single_layer_fmm(self, x, f):
         """_single_layer_raw with the point sums of w f and w nu by the FMM (one tree), then
         the same self and near corrections as the fused dense kernel."""
-        x = surf.x
         w, nu, c = self._w, self._load.nu, self._load.c
         if self._subtract:
             bk.normal_field(w, self._a, self._subtract == 1, nu)
@@ -243,9 +246,10 @@ class StokesSolver:
             c[:] = 0.0
             out = _fmm.stokeslet_sums(x, w[:, None] * f, self.fmm_eps)[0]
         out = np.ascontiguousarray(out)
-        bk.stokeslet_self_correction(x, self.triangles, self._self_rule, f, nu, c, out)
-        bk.near_points(x, self.triangles, f, nu, self._near)
-        bk.near_correction(x, self._near, f, nu, c, out)
+        _, rule, near, _ = self._single_layer_groups
+        bk.stokeslet_self_correction(x, self.triangles, rule, f, nu, c, out)
+        bk.near_points(x, self.triangles, f, nu, near)
+        bk.near_correction(x, near, f, nu, c, out)
         return out
 
     def _stresslet_fmm(self, x, q, flux):
@@ -256,11 +260,12 @@ class StokesSolver:
     def single_layer(self, points, f):
         """(1/(8 pi)) Int G . f dS at the nodes: the velocity a P1 force density f (mu = 1)
         induces in an unbounded fluid, (N, 3) (normal load subtracted, as in velocity())."""
-        return self._single_layer_raw(self._geometry(points), f) / (8.0 * np.pi)
+        x = self._geometry(points)
+        return self._single_layer_raw(x, f) / (8.0 * np.pi)
 
     def double_layer(self, points, q):
         """D[q] = (1/(4 pi)) PV Int q . T . n dS at the nodes, (N, 3) (rigid motions -> -q)."""
-        x = self._geometry(points).x
+        x = self._geometry(points)
         q = np.ascontiguousarray(q, dtype=np.float64)
         if self.backend == "fmm":
             out = self._stresslet_fmm(x, q, _fmm.stresslet_flux(x, self._a, self.fmm_eps))
@@ -273,14 +278,13 @@ class StokesSolver:
     def velocity(self, points, force_density, t: float = 0.0):
         """Velocity (N, 3) of the nodes for the membrane load ``force_density`` (N, 3) on the
         fluid (viscous units) and the undisturbed flow at time t."""
-        surf = self._geometry(points)
-        x = surf.x
+        x = self._geometry(points)
         f = np.asarray(force_density, dtype=np.float64)
         if f.shape != (self.n_points, 3):
             raise ValueError(f"force_density must have shape ({self.n_points}, 3), got {f.shape}")
         uinf = self.flow.velocity(x, t)
         lam = self.viscosity_ratio
-        s = self._single_layer_raw(surf, f)
+        s = self._single_layer_raw(x, f)
         if lam == 1.0:
             self.last_iterations = 0
             s *= 1.0 / (8.0 * np.pi)
@@ -339,7 +343,7 @@ class StokesSolver:
         V = self._V
         bk.rigid_modes(x, self._w, V)
         wts = self._w
-        op = DeflatedOperator(x, self._a, a, nv, wts, V, kap)
+        op = tuple(DeflatedOperator(x=x, a3=self._a, a=a, nv=nv, w=wts, V=V, kappa=kap))
         fmm = self.backend == "fmm"
         flux = _fmm.stresslet_flux(x, self._a, self.fmm_eps) if fmm else None
         if self.dense:
