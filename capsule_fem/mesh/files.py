@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import contextlib
 import io
+import signal
+import threading
 from importlib import resources
 from pathlib import Path
 
@@ -24,6 +26,41 @@ MESH_DIR = Path(str(resources.files("capsule_fem") / "meshes"))
 # ----------------------------------------------------------------------------
 # I/O through meshio
 # ----------------------------------------------------------------------------
+# Some meshio readers loop for ever on a truncated file (tetgen .node/.ele and PLY read lines
+# until a non-empty one comes, also past the end of the file): the read gets this many seconds
+# of wall-clock time. The limit needs SIGALRM, so it holds in the main thread (the command line)
+# only, and not while the caller has an alarm of its own set.
+READ_TIME_LIMIT_S = 30.0
+
+
+class _ReadTimeout(Exception):
+    pass
+
+
+@contextlib.contextmanager
+def _time_limit(seconds: float):
+    if (threading.current_thread() is not threading.main_thread() or not hasattr(signal, "setitimer")
+            or signal.getitimer(signal.ITIMER_REAL) != (0.0, 0.0)):
+        yield
+        return
+
+    def fire(signum, frame):
+        raise _ReadTimeout(f"no answer from the reader in {seconds:g} s: a truncated or malformed file")
+
+    old = signal.signal(signal.SIGALRM, fire)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old if old is not None else signal.SIG_DFL)
+
+
+def _one_line(text: str, n: int = 200) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= n else text[: n - 3] + "..."
+
+
 def load_mesh(path) -> SurfaceMesh:
     """Read any closed triangle surface that meshio reads, and validate it.
 
@@ -38,10 +75,12 @@ def load_mesh(path) -> SurfaceMesh:
     try:
         # meshio raises many exception types for garbage input, and for some
         # formats prints an error and calls sys.exit: catch that too.
-        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()), \
+                _time_limit(READ_TIME_LIMIT_S):
             m = meshio.read(path)
     except (Exception, SystemExit) as exc:
-        detail = f"{type(exc).__name__}: {exc}" if not isinstance(exc, SystemExit) else "unrecognised content"
+        detail = (str(exc) if isinstance(exc, _ReadTimeout) else "unrecognised content"
+                  if isinstance(exc, SystemExit) else _one_line(f"{type(exc).__name__}: {exc}"))
         raise MeshError(f"{path}: cannot be read as a mesh ({detail})") from None
     tris = [c.data for c in m.cells if c.type == "triangle"]
     if not tris:

@@ -10,6 +10,10 @@ from .surface import enclosed_volume, triangle_areas
 __all__ = ['MeshError', 'validate_mesh']
 
 
+# largest |coordinate| accepted: volumes (products of three coordinates) stay finite
+MAX_COORDINATE = 1e100
+
+
 class MeshError(ValueError):
     """A surface mesh is not a closed, oriented, non-degenerate 2-manifold."""
 
@@ -32,6 +36,10 @@ def validate_mesh(points, triangles, name="mesh", area_tol=1e-12):
     bad = np.flatnonzero(~np.isfinite(points).all(axis=1))
     if bad.size:
         raise MeshError(f"{name}: non-finite coordinates at point {bad[0]} ({bad.size} points in all)")
+    big = np.abs(points).max()
+    if big > MAX_COORDINATE:  # areas and the enclosed volume would overflow
+        raise MeshError(f"{name}: coordinates up to {big:.3g}; allowed: |x| <= {MAX_COORDINATE:.0e} "
+                        f"(areas and volume overflow beyond)")
     n = points.shape[0]
     out = np.flatnonzero((triangles < 0).any(axis=1) | (triangles >= n).any(axis=1))
     if out.size:

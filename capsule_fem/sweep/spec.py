@@ -68,6 +68,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from capsule_fem.model.scene import (
     RESUMABLE_CHANGES,
     SHAPES,
+    TOO_DEEP,
     Scene,
     SceneError,
     parse_scene,
@@ -219,15 +220,26 @@ SCENE_KEYS = _scene_keys()
 
 
 def _flatten(table: dict, prefix: str = "") -> dict:
-    """{"flow": {"capillary_number": v}} and {"flow.capillary_number": v} -> the latter."""
+    """{"flow": {"capillary_number": v}} and {"flow.capillary_number": v} -> the latter.
+    Depth first, in file order, without recursion (dotted keys nest tables to any depth)."""
     out = {}
-    for k, v in table.items():
-        name = f"{prefix}.{k}" if prefix else str(k)
-        if isinstance(v, dict):
-            out.update(_flatten(v, name))
-        else:
+    stack = [(prefix, iter(table.items()))]
+    while stack:
+        pre, items = stack[-1]
+        for k, v in items:
+            name = f"{pre}.{k}" if pre else str(k)
+            if isinstance(v, dict):
+                stack.append((name, iter(v.items())))
+                break
             out[name] = v
+        else:
+            stack.pop()
     return out
+
+
+def _shown(text) -> str:
+    """Free text from the file (a key, a path) for a one-line message: line breaks escaped."""
+    return str(text).replace("\r", "\\r").replace("\n", "\\n")
 
 
 def _check_key(key: str, where: str, source: str) -> None:
@@ -243,7 +255,7 @@ def _check_key(key: str, where: str, source: str) -> None:
     else:
         hint = "allowed sections: " + ", ".join(Scene.model_fields) + \
                " (keys as section.key, e.g. flow.capillary_number)"
-    raise SweepError(f"{source}: {where}{key}: unknown scene key; {hint}")
+    raise SweepError(f"{source}: {where}{_shown(key)}: unknown scene key; {hint}")
 
 
 def _value_list(v, key: str, where: str, source: str) -> list:
@@ -412,12 +424,14 @@ def parse_sweep(data: dict, source: str = "sweep", base_dir: str | Path = ".", t
         if not p.is_absolute():
             p = base_dir / p
         if not p.is_file():
-            raise SweepError(f"{source}: sweep.base: scene file {p} not found; allowed: the path of a "
+            raise SweepError(f"{source}: sweep.base: scene file {_shown(p)} not found; allowed: the path of a "
                              "scene file (relative to the sweep file) or inline [base.*] tables")
         try:
             base = tomllib.loads(p.read_text())
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise SweepError(f"{source}: sweep.base: {p} is not valid TOML ({exc})") from None
+        except RecursionError:
+            raise SweepError(f"{source}: sweep.base: {p} is not valid TOML here ({TOO_DEEP})") from None
         for sec, table in (f.base or {}).items():  # inline [base.*] keys override the file's
             if isinstance(table, dict) and isinstance(base.get(sec, {}), dict):
                 base[sec] = {**base.get(sec, {}), **table}
@@ -528,4 +542,6 @@ def load_sweep(path) -> Sweep:
         data = tomllib.loads(text)
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise SweepError(f"{path}: not valid TOML ({exc})") from None
+    except RecursionError:
+        raise SweepError(f"{path}: not valid TOML here ({TOO_DEEP})") from None
     return parse_sweep(data, source=str(path), base_dir=path.resolve().parent, text=text)
