@@ -228,6 +228,11 @@ def check_scene_text(case):
 # scene_from_toml turn it into SceneError "not valid TOML here (... nested too deeply)")
 @example(case=("[capsule]\nshape = " + fz.deep_value_text(1000, "array") + "\n", ["deep-array"]))
 @example(case=("[flow]\nkind = " + fz.deep_value_text(400, "inline") + "\n", ["deep-inline"]))
+# crash found: capsule.shape = "~nosuchuser/m.vtu" (RuntimeError from Path.expanduser) and a
+# 300-character name (OSError ENAMETOOLONG from Path.is_file) escaped the shape validator
+# (fix: scene.CapsuleSection._shape turns both into the capsule.shape message)
+@example(case=('[capsule]\nshape = "~nosuchuser_fz/m.vtu"\n', ["set"]))
+@example(case=('[capsule]\nshape = "' + "a" * 300 + '"\n', ["set"]))
 def test_fuzz_scene_file(case):
     check_scene_text(case)
 
@@ -244,6 +249,9 @@ def check_sets(sets):
 
 @settings(FUZZ, max_examples=FAST["set"])
 @given(sets=fz.set_lists)
+# the capsule.shape crashes of test_fuzz_scene_file, through --set
+@example(sets=["capsule.shape='~nosuchuser_fz/m.vtu'"])
+@example(sets=["capsule.shape=" + "a" * 300])
 def test_fuzz_set_overrides(sets):
     check_sets(sets)
 
@@ -287,7 +295,13 @@ def check_sweep_text(case):
 # (fix: _flatten is iterative)
 @example(case=(f'[sweep]\nout = "{fz.OUT_TOKEN}"\n[axes]\n' + ".".join(["flow"] + ["a"] * 1500) + " = [0.1]\n",
                ["deep"]))
-# the same nesting crash as for scene files, in a sweep file and in its sweep.base file
+# crash found: sweep.base = "~nosuchuser/x.toml" or a 300-character name: RuntimeError / OSError
+# (fix: sweep.spec.parse_sweep refuses the path with a SweepError)
+@example(case=(f'[sweep]\nout = "{fz.OUT_TOKEN}"\nbase = "~nosuchuser_fz/x.toml"\n[axes]\n'
+               'flow.capillary_number = [0.2]\n', ["base-path"]))
+@example(case=(f'[sweep]\nout = "{fz.OUT_TOKEN}"\nbase = "{"b" * 300}"\n[axes]\n'
+               'flow.capillary_number = [0.2]\n', ["base-path"]))
+# the same nesting crash as for scene files, in a sweep file
 @example(case=(f'[sweep]\nout = "{fz.OUT_TOKEN}"\n[axes]\nflow.capillary_number = '
                + fz.deep_value_text(1000, "array") + "\n", ["deep-array"]))
 def test_fuzz_sweep_file(case):
@@ -343,6 +357,35 @@ def check_mesh_case(case: fz.MeshCase):
 @example(case=fz.MeshCase(_ICO0.points, _ICO0.triangles, [], ".node", "empty"))
 def test_fuzz_mesh_file(case):
     check_mesh_case(case)
+
+
+# crash found: path arguments the OS refuses (a name longer than NAME_MAX) gave an OSError
+# traceback for --out and --initial-state-from (fix: cli.main._cmd_run maps an OSError of the
+# set-up to exit 2), and for the scene / sweep / mesh file itself (fix: load_scene, load_sweep,
+# load_mesh check is_file() inside a try)
+@pytest.mark.parametrize("which", ["scene", "out", "initial-state-from", "sweep", "mesh"])
+def test_path_arguments_the_os_refuses(which):
+    long = "n" * 300
+    with _work() as d:
+        work = Path(d)
+        scene = work / "ok.toml"
+        scene.write_text(fz.to_toml(fz.TINY_SCENE))
+        out = work / "out"
+        argv = {"scene": ["run", str(work / long), "--out", str(out)],
+                "out": ["run", str(scene), "--out", str(work / long)],
+                "initial-state-from": ["run", str(scene), "--out", str(out), "--initial-state-from",
+                                       str(work / long)],
+                "sweep": ["sweep", str(work / long), "--dry-run"]}.get(which)
+        before = tree(work)
+        if which == "mesh":
+            with pytest.raises(MeshError) as info:
+                load_mesh(work / (long + ".vtu"))
+            assert "File name too long" in assert_one_line_exception(info.value, MeshError)
+            return
+        rc, _, err = run_cli(argv + ["--quiet"])
+        prefix = "capsule-fem sweep: error: " if which == "sweep" else "capsule-fem run: error: "
+        assert_refused(rc, err, out, before, work, prefix=prefix)
+        assert long in err, err
 
 
 @pytest.mark.parametrize("ext", fz.WRITABLE + fz.READ_ONLY)

@@ -42,6 +42,10 @@ def _cmd_run(args) -> int:
     except (SceneError, RunError, MeshError, CheckpointError) as exc:
         print(f"capsule-fem run: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except OSError as exc:  # a path the OS refuses before anything is written (--out name too long)
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"capsule-fem run: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         job.execute()
     except RunError as exc:  # a failed write (full disk, read-only directory) or a locked directory

@@ -70,7 +70,11 @@ def load_mesh(path) -> SurfaceMesh:
     import meshio
 
     path = Path(path)
-    if not path.is_file():
+    try:
+        found = path.is_file()
+    except OSError as exc:  # e.g. a name longer than the OS allows
+        raise MeshError(f"{path}: cannot be a mesh file ({exc.strerror or exc})") from None
+    if not found:
         raise MeshError(f"{path}: mesh file not found")
     try:
         # meshio raises many exception types for garbage input, and for some

@@ -184,10 +184,15 @@ class CapsuleSection(_Section):
         from capsule_fem.mesh.files import load_mesh
         from capsule_fem.mesh.validation import MeshError
         base = Path((info.context or {}).get("base_dir", "."))
-        p = Path(v).expanduser()
-        if not p.is_absolute():
-            p = base / p
-        if not p.is_file():
+        try:  # "~nosuchuser/m.vtu" raises RuntimeError, a name longer than the OS allows OSError
+            p = Path(v).expanduser()
+            if not p.is_absolute():
+                p = base / p
+            found = p.is_file()
+        except (OSError, RuntimeError) as exc:
+            raise ValueError(f'must be "sphere", "prolate", "oblate" or the path of a mesh file; '
+                             f'{_short(v)} cannot be a path ({_os_reason(exc)})') from None
+        if not found:
             raise ValueError(f'must be "sphere", "prolate", "oblate" or the path of a mesh file; '
                              f'{v!r} is none of these (no file {p})')
         try:
@@ -489,6 +494,11 @@ def _allowed(section: str, key: str) -> str:
     return getattr(ann, "__name__", str(ann))
 
 
+def _os_reason(exc: BaseException) -> str:
+    """The reason of an OSError without the (possibly very long) file name; else the message."""
+    return exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+
+
 def _short(v, n: int = 60) -> str:
     """repr of an offending value, cut to ``n`` characters (a 400-digit integer...)."""
     r = repr(v).replace("\n", " ")
@@ -628,12 +638,18 @@ def load_scene(path, overrides=None) -> Scene:
     if that fails, taken as a bare string (``capsule.shape=sphere``).
     """
     path = Path(path)
-    if not path.is_file():
+    try:
+        found = path.is_file()
+    except OSError as exc:  # e.g. a name longer than the OS allows
+        raise SceneError(f"{path}: cannot be a scene file ({_os_reason(exc)})") from None
+    if not found:
         raise SceneError(f"{path}: scene file not found")
     try:
         data = tomllib.loads(path.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise SceneError(f"{path}: not valid TOML ({exc})") from None
+    except OSError as exc:  # unreadable (permissions)
+        raise SceneError(f"{path}: cannot be read ({_os_reason(exc)})") from None
     except RecursionError:  # tomllib recurses into nested arrays and inline tables
         raise SceneError(f"{path}: not valid TOML here ({TOO_DEEP})") from None
     data = apply_overrides(data, overrides)

@@ -71,6 +71,7 @@ from capsule_fem.model.scene import (
     TOO_DEEP,
     Scene,
     SceneError,
+    _os_reason,
     parse_scene,
     scene_to_dict,
 )
@@ -420,16 +421,23 @@ def parse_sweep(data: dict, source: str = "sweep", base_dir: str | Path = ".", t
     s = f.sweep
     # ---- base scene
     if s.base is not None:
-        p = Path(s.base).expanduser()
-        if not p.is_absolute():
-            p = base_dir / p
-        if not p.is_file():
+        try:  # "~nosuchuser/x.toml" raises RuntimeError, a name longer than the OS allows OSError
+            p = Path(s.base).expanduser()
+            if not p.is_absolute():
+                p = base_dir / p
+            found = p.is_file()
+        except (OSError, RuntimeError) as exc:
+            raise SweepError(f"{source}: sweep.base: {_shown(s.base)[:80]!r} cannot be a path "
+                             f"({_os_reason(exc)}); allowed: the path of a scene file") from None
+        if not found:
             raise SweepError(f"{source}: sweep.base: scene file {_shown(p)} not found; allowed: the path of a "
                              "scene file (relative to the sweep file) or inline [base.*] tables")
         try:
             base = tomllib.loads(p.read_text())
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise SweepError(f"{source}: sweep.base: {p} is not valid TOML ({exc})") from None
+        except OSError as exc:
+            raise SweepError(f"{source}: sweep.base: {p} cannot be read ({_os_reason(exc)})") from None
         except RecursionError:
             raise SweepError(f"{source}: sweep.base: {p} is not valid TOML here ({TOO_DEEP})") from None
         for sec, table in (f.base or {}).items():  # inline [base.*] keys override the file's
@@ -535,13 +543,19 @@ def parse_sweep(data: dict, source: str = "sweep", base_dir: str | Path = ".", t
 def load_sweep(path) -> Sweep:
     """Read and validate a sweep file; raises :class:`SweepError` (nothing is written)."""
     path = Path(path)
-    if not path.is_file():
+    try:
+        found = path.is_file()
+    except OSError as exc:
+        raise SweepError(f"{path}: cannot be a sweep file ({_os_reason(exc)})") from None
+    if not found:
         raise SweepError(f"{path}: sweep file not found")
     try:
         text = path.read_text()
         data = tomllib.loads(text)
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise SweepError(f"{path}: not valid TOML ({exc})") from None
+    except OSError as exc:
+        raise SweepError(f"{path}: cannot be read ({_os_reason(exc)})") from None
     except RecursionError:
         raise SweepError(f"{path}: not valid TOML here ({TOO_DEEP})") from None
     return parse_sweep(data, source=str(path), base_dir=path.resolve().parent, text=text)

@@ -470,7 +470,10 @@ class MeshCase:
 
 def apply_mesh_op(op: str, p: np.ndarray, t: np.ndarray, rng: np.random.Generator):
     with np.errstate(all="ignore"):  # huge * huge: the overflow is the point
-        return _apply_mesh_op(op, p, t, rng)
+        try:
+            return _apply_mesh_op(op, p, t, rng)
+        except (IndexError, ValueError):  # an op that does not apply after an earlier one
+            return p, t                   # (a fin on an out-of-range index, 2-D points...)
 
 
 def _apply_mesh_op(op, p, t, rng):
