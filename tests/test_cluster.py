@@ -304,3 +304,58 @@ def test_dead_worker_host_is_resumed_by_a_new_worker_within_the_same_command(tmp
     assert rc == 0, Path(sweep.log_path).read_text()
     assert [r["status"] for r in _rows(out)] == ["completed"]
     _assert_resumed_and_complete(run_dir, pid, t_ck)
+
+
+# --------------------------------------------------------------------------------------
+def test_a_run_locked_by_another_attempt_is_never_started_again(tmp_path, monkeypatch):
+    # A resume that finds the run directory locked by another process (an attempt the
+    # scheduler gave up on that still runs; a dead node whose flock a network file system
+    # frees only when its lease expires) must raise, so that Dask retries and the retry
+    # resumes: falling back to a fresh start would wipe the checkpoint as soon as the lock
+    # is free.  Here the lock goes away right after the refused resume (the worst timing).
+    import capsule_fem.run.runner as runner
+    from capsule_fem.rundir.lock import DirectoryLock
+    from capsule_fem.run.runner import RunError
+    from capsule_fem.sweep.spec import parse_sweep
+    from capsule_fem.sweep.task import execute_run
+
+    def spec(t_end):
+        base = {"capsule": {"shape": "sphere", "mesh_level": 1}, "membrane": {"bending_modulus": 0.0},
+                "time": {"t_end": t_end},
+                "output": {"diagnostics_every": 0.05, "vtk_every": 0.0, "checkpoint_every": 0.1}}
+        sw = parse_sweep({"sweep": {"name": "lock"}, "base": base, "axes": {"flow.capillary_number": [0.2]}},
+                         "lock").with_out(tmp_path / "out")
+        (r,) = sw.runs.values()
+        return r.to_dict() | {"analyze": False, "threads_per_run": 1}
+
+    first = execute_run(spec(0.2))
+    assert first["status"] == "completed" and first["start_mode"] == "fresh"
+    run_dir = Path(first["run_dir"])
+    t_ck = load_checkpoint(run_dir / "checkpoint.npz")["t"]
+    assert math.isclose(t_ck, 0.2, rel_tol=T_RTOL)
+
+    other = DirectoryLock(run_dir)
+    other.acquire()                     # "another attempt" holds the run
+    real_run, calls = runner.run, []
+
+    def run_then_unlock(*a, **kw):
+        calls.append({k: kw.get(k) for k in ("resume", "force")})
+        try:
+            return real_run(*a, **kw)
+        finally:
+            other.release()             # the other attempt ends just after the refusal
+
+    monkeypatch.setattr(runner, "run", run_then_unlock)
+    with pytest.raises(RunError, match="in use by another run"):
+        execute_run(spec(0.4))          # t_end raised: a resume
+    assert calls == [{"resume": True, "force": None}]   # no second, fresh start
+    att = _status(run_dir)["attempts"][-1]
+    assert att["start_mode"] == "resume" and "in use" in att["error"] and "note" not in att
+    # nothing was wiped: the checkpoint and the results of the first attempt are as they were
+    assert math.isclose(load_checkpoint(run_dir / "checkpoint.npz")["t"], t_ck, rel_tol=T_RTOL)
+    assert len(read_diagnostics(run_dir / "diagnostics.h5")["t"]) == 5
+    # the retry (Dask's, or the next sweep) resumes
+    monkeypatch.setattr(runner, "run", real_run)
+    again = execute_run(spec(0.4))
+    assert again["start_mode"] == "resume" and math.isclose(again["t_final"], 0.4, rel_tol=T_RTOL)
+    assert len(read_diagnostics(run_dir / "diagnostics.h5")["t"]) == 9

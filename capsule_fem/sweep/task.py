@@ -6,7 +6,9 @@ that can import ``capsule_fem`` runs it).  For the run directory ``RUN_DIR``:
 * ``summary.json`` with ``t_final >= t_end``: finished, nothing is run;
 * ``checkpoint.npz``: resume from it (``runner.run(..., resume=True)``), which also
   extends a finished run whose ``time.t_end`` was raised; a checkpoint that cannot be
-  resumed (damaged, or a run killed before its first checkpoint) -> start again;
+  resumed (damaged, or a run killed before its first checkpoint) -> start again; a run
+  directory locked by another process (``DIR/.lock``) -> raise (Dask retries; the retry
+  resumes), never start again;
 * otherwise start (``force=True`` clears the remains of a run killed early); a
   continuation step starts from its predecessor's final state
   (``runner.run(..., initial_state_from=PREV_RUN_DIR)``).
@@ -111,6 +113,12 @@ def _analyze(run_dir: Path):
     return None
 
 
+def _in_use(exc) -> bool:
+    """True for the runner's error on a directory whose lock another process holds."""
+    from capsule_fem.rundir.lock import DirectoryInUse
+    return isinstance(exc, DirectoryInUse) or isinstance(exc.__context__, DirectoryInUse)
+
+
 def _start(run, scene, run_dir, init_from):
     kw = {"initial_state_from": init_from} if init_from else {}
     return run(scene, run_dir, force=True, quiet=True, **kw)
@@ -186,6 +194,11 @@ def execute_run(spec: dict, prev: dict | None = None) -> dict:
                 try:
                     summary = run(scene, run_dir, resume=True, quiet=True)
                 except (RunError, CheckpointError, OSError) as exc:
+                    if _in_use(exc):
+                        # another attempt still holds the run (a worker the scheduler gave up on
+                        # but that runs on, a dead node whose lock the file server has not freed
+                        # yet): never start it again from t = 0 -- raise, and the retry resumes
+                        raise
                     # e.g. killed while the diagnostics were being rebuilt: start again
                     attempt["start_mode"] = mode = "restart"
                     attempt["note"] = f"resume failed ({type(exc).__name__}: {exc}); started again"
