@@ -23,11 +23,14 @@ of docs/reports/performance.md, section 5 (benchmarks/accuracy.py), and section 
 capsule_fem.stepping.control; the stability caps dt_factor 0.08 and bending_dt_factor 0.4
 then apply unless given):
 
-    draft      mesh_level 2, tolerance 1e-5  (time errors ~5-10x those of the fixed rule at
-                                              dt_factor 0.02, still < 1 % of the level-2
-                                              spatial error)
-    paper      mesh_level 2, tolerance 1e-6  (the paper's resolution, with time errors at most
-                                              those of its fixed rule dt = 0.02 Ca l_min)
+    draft      mesh_level 2, tolerance 1e-5  (3.6-3.9x fewer steps than dt_factor 0.02;
+                                              time errors 1.9-17x the fixed rule's, at most
+                                              2.8e-3 of the level-2 spatial error)
+    paper      mesh_level 2, tolerance 1e-6  (the paper's resolution and total error; time
+                                              errors 0.70x / 1.13x / 19x those of its fixed
+                                              rule dt = 0.02 Ca l_min on the cases (a) / (c) /
+                                              (b) of section 7, with 2.7x / 3.1x / 1.8x fewer
+                                              steps; at most 3.5e-4 of the spatial error)
     converged  mesh_level 3, tolerance 1e-6
 
 Before 0.2 the presets were fixed rules (draft: dt_factor 0.05, paper and converged: 0.02);
@@ -84,8 +87,8 @@ SCHEMES = ("ab2", "rk2")
 
 # accuracy = "..." (top-level key): the defaults each preset sets, {section: {key: value}};
 # chosen from the measured speed-accuracy map (docs/reports/performance.md, section 5) and
-# the error-control measurements (section 7: "paper"'s tolerance 1e-6 gives time errors at
-# most those of the fixed rule dt_factor 0.02 on the speed-accuracy cases (a) and (c))
+# the error-control measurements (section 7: with "paper"'s tolerance 1e-6 the total errors
+# of the speed-accuracy cases are those of the fixed rule dt_factor 0.02 to 3 digits)
 ACCURACY_PRESETS = {
     "draft": {"capsule": {"mesh_level": 2}, "time": {"tolerance": 1e-5}},
     "paper": {"capsule": {"mesh_level": 2}, "time": {"tolerance": 1e-6}},
