@@ -16,8 +16,8 @@ The contract asserted for every input (README, "Exit codes of run"; capsule_fem/
 The library calls give the documented exception types only: ``load_scene`` -> SceneError,
 ``load_sweep`` -> SweepError, ``load_mesh`` -> MeshError, each with a one-line message.
 
-Counts: the fast tests draw 500 examples in all (150 scene files, 100 sweep files, 100
-``--set`` lists, 150 mesh files); ``test_fuzz_everything_slow`` (marked slow) draws 10,000.
+Counts: the fast tests draw 500 examples in all (150 scene files, 100 sweep files, 150
+``--set`` lists, 100 mesh files); ``test_fuzz_everything_slow`` (marked slow) draws 10,000.
 Seed policy for CI: every test is derandomized (the examples are a function of the test's
 source, the same on every run and machine) and uses no example database (nothing written to
 ``.hypothesis/``).  ``CAPSULE_FUZZ_RANDOM=1`` draws fresh random examples instead; hypothesis
@@ -62,7 +62,7 @@ FUZZ = settings(
     print_blob=True,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much],
 )
-FAST = {"scene": 150, "sweep": 100, "set": 100, "mesh": 150}
+FAST = {"scene": 150, "sweep": 100, "set": 150, "mesh": 100}
 SLOW = {"scene": 3000, "sweep": 2000, "set": 2000, "mesh": 3000}
 assert sum(FAST.values()) == 500 and sum(SLOW.values()) == 10_000
 
@@ -301,6 +301,14 @@ def check_sweep_text(case):
                'flow.capillary_number = [0.2]\n', ["base-path"]))
 @example(case=(f'[sweep]\nout = "{fz.OUT_TOKEN}"\nbase = "{"b" * 300}"\n[axes]\n'
                'flow.capillary_number = [0.2]\n', ["base-path"]))
+# crash found (the slow run was OOM-killed at 22 GB): two long axes (20,000 valid values each)
+# made parse_sweep build their 4e8-point product in memory (fix: sweep.spec counts the runs of
+# the grid and the chains first and refuses more than MAX_RUNS = 100,000)
+@example(case=(f'[sweep]\nout = "{fz.OUT_TOKEN}"\n[axes]\nflow.capillary_number = [' + ", ".join(["0.5"] * 20_000)
+               + "]\ncapsule.theta0_deg = [" + ", ".join(["5.0"] * 20_000) + "]\n", ["axis", "axis"]))
+@example(case=(f'[sweep]\nout = "{fz.OUT_TOKEN}"\n[[chains]]\naxis = "flow.capillary_number"\nvalues = ['
+               + ", ".join(["0.5"] * 1000) + ']\ndirection = "both"\nacross = {"capsule.theta0_deg" = ['
+               + ", ".join(["5.0"] * 100) + "]}\n", ["chains"]))
 # the same nesting crash as for scene files, in a sweep file
 @example(case=(f'[sweep]\nout = "{fz.OUT_TOKEN}"\n[axes]\nflow.capillary_number = '
                + fz.deep_value_text(1000, "array") + "\n", ["deep-array"]))

@@ -58,6 +58,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -88,6 +89,9 @@ PSEUDO_KEYS = {"capsule.theta0_deg": 1, "capsule.phi0_deg": 0}  # index in orien
 DIRECTIONS = ("up", "down", "both", "as-listed")
 IDENTITY_VERSION = 1
 HASH_DIGITS = 16
+# most runs one sweep file may expand to (grid points + [[runs]] + chain steps), counted before
+# anything is expanded: two long axes would otherwise build their whole product in memory
+MAX_RUNS = 100_000
 
 
 class SweepError(ValueError):
@@ -467,6 +471,11 @@ def parse_sweep(data: dict, source: str = "sweep", base_dir: str | Path = ".", t
         _check_key(key, "axes.", source)
         _value_list(v, key, "axes.", source)
         note(key)
+    planned = math.prod(len(v) for v in grid.values()) if grid else 0
+    if planned > MAX_RUNS:
+        raise SweepError(f"{source}: axes: the grid has {planned:,} points "
+                         f"({' x '.join(str(len(v)) for v in grid.values())} values); allowed: at most "
+                         f"{MAX_RUNS:,} runs per sweep")
     if grid:
         for combo in itertools.product(*grid.values()):
             points.append({"overrides": dict(zip(grid, combo))})
@@ -496,6 +505,12 @@ def parse_sweep(data: dict, source: str = "sweep", base_dir: str | Path = ".", t
                              "each key in one place")
         for key in list(across) + [ch.axis] + list(fixed):
             note(key)
+        planned += (math.prod(len(v) for v in across.values()) * len(ch.values)
+                    * (2 if ch.direction == "both" else 1))
+        if planned + len(f.runs) > MAX_RUNS:
+            raise SweepError(f"{source}: {where}values: the sweep has more than {MAX_RUNS:,} runs with "
+                             f"this chain ({len(ch.values)} values); allowed: at most {MAX_RUNS:,} "
+                             "runs per sweep")
         name = ch.name or f"chain{i + 1}"
         for combo in (itertools.product(*across.values()) if across else [()]):
             ac = dict(zip(across, combo))
