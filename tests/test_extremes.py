@@ -5,7 +5,7 @@ bounds below, no folded triangle and finite energies, or it stops with an
 ``InstabilityError`` naming the cause after writing ``last_good.npz``; in both cases no
 NaN/Inf reaches ``diagnostics.h5``, the VTK frames or the checkpoints.  The measuring
 code is ``checks/contract.py`` (shared with ``checks/extremes.py``, whose full table is
-in docs/stability.md); it recomputes everything from the files the run wrote.
+in docs/reports/stability.md); it recomputes everything from the files the run wrote.
 
 Fast subset (default suite, ~1-3 s CPU per case at level <= 2): one case per extreme,
 short times.  The full set of ``checks/extremes.py`` (issue 9's whole list, levels 0-5,
@@ -16,7 +16,7 @@ Tolerance sources:
   correction makes dV/dt = 0 exactly for the semi-discrete system
   (kinematics.remove_volume_flux), so only the AB2 error O(dt^2) per unit time is left;
   the largest value measured over the full extremes table is 2.2e-4 at Ca = 10
-  (dt = 0.044, deformation D ~ 0.7, docs/stability.md) and <= 3e-5 elsewhere; the
+  (dt = 0.044, deformation D ~ 0.7, docs/reports/stability.md) and <= 3e-5 elsewhere; the
   bound is therefore 1e-4 for Ca <= 3 and 1e-3 for Ca = 10 (a factor >= 3 above the
   measurements, and 100x below the guard dynamics.Guards.max_volume_change = 0.1).
 * Area, Skalak: the area modulus is K = G (1 + 2C) (docs/theory.md "Reference values") and the viscous
@@ -109,7 +109,7 @@ def test_extreme_completes_within_bounds(name, changes, t_end, tmp_path):
 
 
 def test_explicit_limit_stops_with_instability_error(tmp_path):
-    """dt_factor 0.64 is 4x past the measured shear limit (0.13-0.16, docs/stability.md):
+    """dt_factor 0.64 is 4x past the measured shear limit (0.13-0.16, docs/reports/stability.md):
     the run must stop, name an inverted triangle, suggest half the dt_factor, and save
     the last good state (finite, earlier than the failure)."""
     d = _case({"time.dt_factor": 0.64, "membrane.bending_modulus": 0.0}, 2.0)
@@ -123,7 +123,7 @@ def test_explicit_limit_stops_with_instability_error(tmp_path):
 
 def test_bending_limit_stops_and_points_at_bending_dt_factor(tmp_path):
     """With the bending cap setting dt at 8x its measured limit (bending_dt_factor 6.4
-    vs ~0.8, docs/stability.md), the error must say that the bending limit set dt and
+    vs ~0.8, docs/reports/stability.md), the error must say that the bending limit set dt and
     point at time.bending_dt_factor (runner's hint), with the last good state saved."""
     d = _case({"membrane.bending_modulus": 1.0, "time.dt_factor": 1000.0,
                "time.bending_dt_factor": 6.4}, 0.5)

@@ -5,7 +5,7 @@ single attractor, rolling (theta_bar_eq = 0).  Released at alpha = 5 deg the cap
 therefore drift towards the vorticity axis.  With the raw pointwise bending load (net
 torque up to ~2 % of sum |F| with c0 = "rest") our capsule instead drifted towards the
 shear plane (theta_bar 7.8 -> 19.8 deg over t = 50 -> 150); with the balanced load (the
-default) and with the variational load it rolls (5.1 -> 3.0).  docs/reproduction.md.
+default) and with the variational load it rolls (5.1 -> 3.0).  docs/reports/reproduction.md.
 """
 import numpy as np
 import pytest

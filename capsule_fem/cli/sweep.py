@@ -122,7 +122,7 @@ def add_sweep_parser(subparsers) -> None:
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="local worker processes, one thread each (default: cores, at most the runs)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="use an existing Dask scheduler, e.g. tcp://head:8786 (see docs/sweeps.md)")
+                   help="use an existing Dask scheduler, e.g. tcp://head:8786 (see docs/guide/sweeps.md)")
     p.add_argument("--out", default=None, metavar="DIR", help="output directory (default: sweep.out)")
     p.add_argument("--retries", type=int, default=None, metavar="K",
                    help="re-submissions of a run that raised (default: sweep.retries)")

@@ -117,7 +117,7 @@ class Helfrich:
     capsule reaches: AR 2, kB 0.2, lambda 5, Ca 1, alpha 5 goes to the shear plane
     (theta_bar -> 90) with "pointwise" but rolls (theta_bar 1.3 deg at t = 300, the
     paper's result) with "balanced" and with "variational", which agree with each other
-    to 0.1 deg (docs/reproduction.md).
+    to 0.1 deg (docs/reports/reproduction.md).
     """
 
     def __init__(self, reference_points, triangles, bending_modulus, spontaneous_curvature="rest",
