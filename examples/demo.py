@@ -9,8 +9,8 @@ time units, then writes
 * runs/demo/sequence.png                  -- side and front views at 6 times (paper Fig. 3 layout)
 * runs/demo/plots/theta.png (+ phi, D, stress) -- theta(t) with its running average
 
-About 15-30 s on an idle 2-core machine once Numba's compiled kernels are cached
-(the first call compiles them: ~20 s more).  Exit code 1 if no picture could be
+The first run also compiles Numba's kernels (cached afterwards; docs/reports/performance.md
+has the measured times).  Exit code 1 if no picture could be
 made (the message says what the renderer needs); the run itself is kept.
 
 Usage: python examples/demo.py [--out DIR] [--t-end T]
