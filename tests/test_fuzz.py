@@ -164,7 +164,7 @@ def cheap(scene) -> bool:
             return False
     elif len(load_mesh(c.shape).points) > 200:
         return False
-    if t.t_end > 0.01:
+    if t.t_end > 0.01 or getattr(t, "tolerance", 0) > 0:  # error control: no a-priori step count
         return False
     steps, lmin = 200, 0.02   # lmin: a lower bound of the shortest edge of a level-0/1 mesh
     dt = t.dt_factor * f.capillary_number * lmin
@@ -358,6 +358,14 @@ def check_mesh_case(case: fz.MeshCase):
 # the one-line error (fix: mesh.validation refuses |x| > MAX_COORDINATE = 1e100 first)
 @example(case=fz.MeshCase(_ICO0.points * 1e200, _ICO0.triangles, ["huge"], ".vtu", "none"))
 @example(case=fz.MeshCase(_ICO0.points * 1e120, _ICO0.triangles, ["huge"], ".obj", "none"))
+# found by the slow run: a valid icosphere translated by ~1e8 ran into a false instability (exit 3)
+# with a numpy RuntimeWarning from post/shape.py printed beside the message, and at ~1e6
+# validate_mesh called it "oriented inward" (its volume about the origin cancelled out); fix:
+# mesh.validation takes the volume about the centre and refuses a centre farther from the origin
+# than MAX_OFFSET = 1e4 mesh sizes
+@example(case=fz.MeshCase(_ICO0.points + [3.4558e7, 8.2162e7, 3.3044e7], _ICO0.triangles, ["translate"],
+                          ".avs", "none"))
+@example(case=fz.MeshCase(_ICO0.points + 1e6, _ICO0.triangles, ["translate"], ".vtu", "none"))
 # crash found: load_mesh never returned for a PLY file cut after its header's first lines, or an
 # empty tetgen .node file (meshio reads lines until a non-empty one comes, past the end of the
 # file); fix: mesh.files.load_mesh gives meshio.read READ_TIME_LIMIT_S of wall time, then MeshError

@@ -12,6 +12,9 @@ __all__ = ['MeshError', 'validate_mesh']
 
 # largest |coordinate| accepted: volumes (products of three coordinates) stay finite
 MAX_COORDINATE = 1e100
+# farthest the centre may lie from the origin, in mesh sizes: beyond, the node positions keep
+# too few significant digits of the shape (the model's volumes are taken about the origin)
+MAX_OFFSET = 1e4
 
 
 class MeshError(ValueError):
@@ -56,6 +59,12 @@ def validate_mesh(points, triangles, name="mesh", area_tol=1e-12):
     deg = np.flatnonzero(~(areas > area_tol * scale))
     if deg.size:
         raise MeshError(f"{name}: triangle {deg[0]} is degenerate (area {areas[deg[0]]:.3g}; {deg.size} such triangles)")
+    centre = points.mean(axis=0)
+    offset, size = float(np.linalg.norm(centre)), float(np.ptp(points, axis=0).max())
+    if offset > MAX_OFFSET * size:
+        raise MeshError(f"{name}: the mesh's centre is {offset:.3g} from the origin, {offset / size:.3g} times "
+                        f"its size; allowed: at most {MAX_OFFSET:,.0f} times (coordinates lose the shape's "
+                        "precision beyond): translate the mesh to the origin")
 
     # edges: every undirected edge exactly twice, every directed edge exactly once
     m = triangles.shape[0]
@@ -93,7 +102,7 @@ def validate_mesh(points, triangles, name="mesh", area_tol=1e-12):
     # following 'next edge' around the vertex visits all of them in one cycle.
     _check_vertex_fans(triangles, n, name)
 
-    vol = enclosed_volume(points, triangles)
+    vol = enclosed_volume(points - centre, triangles)  # about the centre: no cancellation
     if not vol > 0:
         raise MeshError(f"{name}: triangles are oriented inward (signed volume {vol:.6g} <= 0); "
                         "reverse the vertex order of every triangle")

@@ -41,7 +41,8 @@ the paper's alpha is theta0).  Keys may be written as TOML dotted keys
 
 Every run of the plan is validated as a scene before anything runs, so a bad value
 stops the sweep with a one-line :class:`SweepError` naming the key (and the run) and
-the allowed values, like a bad scene file.
+the allowed values, like a bad scene file.  A sweep expands to at most ``MAX_RUNS``
+(100,000) runs -- grid points, ``[[runs]]`` and chain steps, counted before expanding.
 
 Run identity
 ------------

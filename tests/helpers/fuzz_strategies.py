@@ -387,8 +387,10 @@ def sweep_to_toml(doc: dict) -> str:
         for k, v in axes.items():
             parts = k.split(".") if isinstance(k, str) and k else [k]
             dotted = ".".join(_quote_key(p) for p in parts)
-            lines.append(f"{dotted} = {tomli_w.dumps({'v': v})[4:].strip()}" if not isinstance(v, dict)
-                         else f"{dotted} = {tomli_w.dumps({'v': v})[4:].strip()}")
+            value = tomli_w.dumps({"v": v})
+            if not value.startswith("v = "):  # a table: no inline form in tomli_w
+                return tomli_w.dumps(doc)
+            lines.append(f"{dotted} = {value[4:].strip()}")
         text += "\n[axes]\n" + "\n".join(lines) + "\n"
     elif axes is not None:
         text = tomli_w.dumps(doc)
