@@ -47,7 +47,11 @@ yet) take ``START_FRACTION`` of the caps.
 
 Landing on events: :func:`land_in_equal_steps` divides the distance to the next
 observer time into equal steps no longer than h, so the remaining distance stays a
-multiple of the step and steps do not jump at the event.
+multiple of the step and steps do not jump at the event.  A landed step is never longer
+than the proposal (growth stays <= 2); at the first step of an output interval of n steps
+it can be shorter by the factor (n - 1) / n, so in the worst case (a shrink-limited proposal
+there) a ratio can fall to (n - 1) / (2 n) of the previous step.  None did in the runs of
+docs/reports/performance.md section 7 or tests/test_error_control.py, which checks [1/2, 2].
 
 The controller's state is the integrator's history (v_{n-1}, v_{n-2}, h1, h2), which the
 checkpoint holds; a resumed run is bit-identical to an uninterrupted one.
