@@ -278,12 +278,49 @@ def _attempts(out: Path):
             for p in (out / "runs").glob("*/sweep_run.json")}
 
 
+def test_finished_probes_are_not_run_again_and_are_measured(tiny_scene, tmp_path):
+    """Fast check of the file side (no simulation): probe directories that already hold
+    a finished run (summary.json with t_final = t_probe, diagnostics of the synthetic
+    bistable model) are not run again -- no cluster, no sweep_run.json -- and the map
+    read from them has the model's fixed orbits (0 stable, 20 unstable, 90 stable)."""
+    import h5py
+
+    from capsule_fem.drift.probes import drift_map, probe_sweep
+    from capsule_fem.model.scene import load_scene
+
+    scene = load_scene(tiny_scene)
+    out = tmp_path / "map"
+    theta0 = [2.0, 10.0, 16.0, 24.0, 30.0, 60.0, 88.0]
+    sweep, _ = probe_sweep(scene, out, theta0, 60.0)
+    for i, r in enumerate(sweep.runs.values()):
+        th0 = r.scene["capsule"]["orientation_deg"][1]
+        t, _, th = series(_bistable, th0, noise=0.3, seed=i)
+        d = Path(r.run_dir)
+        d.mkdir(parents=True)
+        with h5py.File(d / "diagnostics.h5", "w", libver="latest") as f:
+            f["t"], f["theta_deg"], f["phi_deg"] = t, th, np.zeros_like(t)
+        (d / "summary.json").write_text(json.dumps({"t_final": 60.0, "wall_s": 1.0}))
+    res = drift_map(tiny_scene, theta0, t_probe=60.0, out=out, workers=1, quiet=True, plot=False)
+    assert not list(out.glob("runs/*/sweep_run.json"))       # nothing was started
+    assert res["probes"]["completed"] == len(theta0)
+    got = [(round(f["theta_bar_deg"]), f["stable"]) for f in res["fixed_points"]]
+    assert [g[1] for g in got] == [True, False, True]
+    assert got[0][0] == 0 and got[2][0] == 90
+    u = res["fixed_points"][1]
+    xs = [x["theta_bar_deg"] for x in res["samples"]]
+    below, above = max(x for x in xs if x < 20), min(x for x in xs if x > 20)
+    assert abs(u["theta_bar_deg"] - 20.0) <= _interp_bound(_bistable, below, above) + 3 * u["err_deg"]
+
+
+@pytest.mark.slow
 def test_tiny_drift_map_end_to_end_and_rerun_runs_nothing(tiny_scene, tmp_path, capsys):
     """Two probes of a 42-node capsule to t = 12 on one worker; then the same command
     again must run no probe (the sweep's run identity, capsule_fem.sweep.spec) and write
     the same samples; then with --from one of them, exactly one probe more.  (Behaviour
     only: t = 12 is a fraction of the drift time, nothing physical is asserted here; the
-    physics is checked against the long runs in docs/reports/reproduction.md.)"""
+    physics is checked against the long runs in docs/reports/reproduction.md.)  Marked
+    slow: 60 s on 2 loaded cores (three local Dask clusters, Numba compiling in each
+    worker); the fast test above covers the skip of finished probes without simulating."""
     out = tmp_path / "map"
     argv = ["drift", str(tiny_scene), "--theta0", "30,60", "--t-probe", "12", "--discard", "2",
             "--workers", "1", "--out", str(out), "--quiet"]
