@@ -1,8 +1,10 @@
 """Accuracy presets: the top-level scene key ``accuracy = "draft" | "paper" | "converged"``.
 
-The expected values below are the documented ones (docs/performance.md, section 5, and the
-scene module's docstring), written out here rather than read from ``ACCURACY_PRESETS``, so a
-change of the code's table without the documentation fails here.
+The expected values below are the documented ones (docs/reports/performance.md, section 7,
+docs/guide/speed-and-accuracy.md and the scene module's docstring), written out here rather
+than read from ``ACCURACY_PRESETS``, so a change of the code's table without the
+documentation fails here.  Since 0.2 every preset is error-controlled: a mesh level and a
+``time.tolerance``, under the stability caps dt_factor 0.08 and bending_dt_factor 0.4.
 """
 from __future__ import annotations
 
@@ -21,20 +23,23 @@ from capsule_fem.model.scene import (Scene,
     scene_to_dict,
     scene_to_toml)
 
-# documented preset values (docs/performance.md section 5): (mesh_level, dt_factor)
-DOCUMENTED = {"draft": (2, 0.05), "paper": (2, 0.02), "converged": (3, 0.02)}
+# documented preset values: (mesh_level, tolerance); the caps every preset resolves to
+DOCUMENTED = {"draft": (2, 1e-5), "paper": (2, 1e-6), "converged": (3, 1e-6)}
+CAPS = (0.08, 0.4)   # (dt_factor, bending_dt_factor) under a tolerance
 
 
 @pytest.mark.parametrize("name", sorted(DOCUMENTED))
 def test_preset_resolves_to_documented_values(name):
     s = parse_scene({"accuracy": name})
-    level, df = DOCUMENTED[name]
+    level, tol = DOCUMENTED[name]
     assert s.accuracy == name
-    assert (s.capsule.mesh_level, s.time.dt_factor) == (level, df)
+    assert (s.capsule.mesh_level, s.time.tolerance) == (level, tol)
+    assert (s.time.dt_factor, s.time.bending_dt_factor) == CAPS
     # every other key keeps its default: the preset touches only what it documents
     d, base = scene_to_dict(s), scene_to_dict(Scene())
-    changed = {(sec, k) for sec in d for k in d[sec] if d[sec][k] != base[sec][k]}
-    assert changed <= {("capsule", "mesh_level"), ("time", "dt_factor")}
+    changed = {(sec, k) for sec in d for k in d[sec] if d[sec][k] != base[sec].get(k)}
+    assert changed <= {("capsule", "mesh_level"), ("time", "tolerance"), ("time", "dt_factor"),
+                       ("time", "bending_dt_factor")}
 
 
 def test_absent_preset_is_todays_behaviour():
@@ -47,16 +52,19 @@ def test_absent_preset_is_todays_behaviour():
 
 def test_explicit_keys_override_the_preset(tmp_path):
     s = parse_scene({"accuracy": "converged", "time": {"dt_factor": 0.01}})
-    assert (s.capsule.mesh_level, s.time.dt_factor) == (3, 0.01)
+    assert (s.capsule.mesh_level, s.time.dt_factor, s.time.tolerance) == (3, 0.01, 1e-6)
     s = parse_scene({"accuracy": "draft", "capsule": {"mesh_level": 3, "shape": "sphere"}})
-    assert (s.capsule.mesh_level, s.time.dt_factor, s.capsule.shape) == (3, 0.05, "sphere")
+    assert (s.capsule.mesh_level, s.time.tolerance, s.capsule.shape) == (3, 1e-5, "sphere")
+    # tolerance 0 with an explicit dt_factor restores a fixed rule under a preset
+    s = parse_scene({"accuracy": "paper", "time": {"tolerance": 0.0, "dt_factor": 0.02}})
+    assert (s.time.tolerance, s.time.dt_factor) == (0.0, 0.02)
     # --set overrides win too, and --set may choose the preset itself
     p = tmp_path / "s.toml"
     p.write_text('accuracy = "draft"\n[time]\nt_end = 1.0\n')
     s = load_scene(p, overrides=["time.dt_factor=0.04"])
     assert (s.accuracy, s.capsule.mesh_level, s.time.dt_factor, s.time.t_end) == ("draft", 2, 0.04, 1.0)
     s = load_scene(p, overrides=["accuracy=converged"])
-    assert (s.accuracy, s.capsule.mesh_level, s.time.dt_factor) == ("converged", 3, 0.02)
+    assert (s.accuracy, s.capsule.mesh_level, s.time.tolerance) == ("converged", 3, 1e-6)
     assert apply_overrides({}, ['accuracy="paper"']) == {"accuracy": "paper"}
 
 
@@ -68,7 +76,8 @@ def test_toml_round_trip_keeps_preset_and_values(name):
     # the preset is recorded, and so are the resolved values (a resume does not depend
     # on the preset table staying the same)
     assert raw["accuracy"] == name
-    assert (raw["capsule"]["mesh_level"], raw["time"]["dt_factor"]) == DOCUMENTED[name]
+    assert (raw["capsule"]["mesh_level"], raw["time"]["tolerance"]) == DOCUMENTED[name]
+    assert (raw["time"]["dt_factor"], raw["time"]["bending_dt_factor"]) == CAPS
     back = scene_from_toml(text)
     assert back == s and back.accuracy == name
     assert scene_to_toml(back) == text
@@ -97,8 +106,8 @@ def test_bad_value_through_cli_exits_2_with_one_line(tmp_path, capsys):
 
 
 def test_draft_run_end_to_end_and_resume(tmp_path):
-    """A short accuracy = "draft" run completes, records the preset and uses its dt_factor,
-    and a resume (longer t_end) of it is accepted and reproduces the scene."""
+    """A short accuracy = "draft" run completes, records the preset and runs under its
+    tolerance and caps, and a resume (longer t_end) of it is accepted and reproduces the scene."""
     from capsule_fem.mesh.topology import shortest_edge
     from capsule_fem.rundir.diagnostics import read_diagnostics
     from capsule_fem.model.model import reference_mesh
@@ -115,12 +124,15 @@ def test_draft_run_end_to_end_and_resume(tmp_path):
     assert summary["t_final"] == pytest.approx(0.2, abs=1e-12)
     written = scene_from_toml((out / "scene.toml").read_text())
     assert written == scene and written.accuracy == "draft"
-    # the step the runner took at t = 0 is dt_factor Ca l_min with the draft dt_factor 0.05
-    # (bending is off, so no bending cap); tolerance: float64 round-off of one product
+    # under a tolerance the diagnostics' dt column records the stability cap at the state,
+    # dt_factor Ca l_min with the preset's cap 0.08 (bending is off, so no bending cap);
+    # tolerance: float64 round-off of one product
     ref = reference_mesh(scene.capsule)
     d = read_diagnostics(out / "diagnostics.h5")
-    expected = 0.05 * 0.1 * shortest_edge(ref.points, ref.triangles)
+    expected = CAPS[0] * 0.1 * shortest_edge(ref.points, ref.triangles)
     assert np.asarray(d["dt"])[0] == pytest.approx(expected, rel=1e-12)
+    # the controller's step counts are in the summary (what set each step)
+    assert sum(summary["step_limits"].values()) == summary["steps"]
     # the sphere stays a capsule: a small, finite deformation after 0.2 strain units
     # (D grows at 5 / (2 (2 lambda + 3)) = 0.5 per unit time initially, docs/theory.md "Reference values",
     # so D(0.2) < 0.1); a check that the preset's larger step gave a sane run
