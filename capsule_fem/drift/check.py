@@ -12,9 +12,11 @@ A case agrees when
 * every settled long run's theta_bar_eq has a stable fixed point of the map within
   ``TOL_DEG`` = 2 deg (the tolerance of the issue; the long runs' own theta_bar_eq
   uncertainties are 0.1-0.7 deg, docs/data/reproduction_table.csv), and
-* for two initial orientations alpha whose long runs end on different branches
-  (theta_bar_eq more than ``BRANCH_GAP_DEG`` = 10 deg apart), the map has an unstable
-  fixed point between those alphas.
+* for two neighbouring initial orientations alpha whose long runs end on different
+  branches (theta_bar_eq more than ``BRANCH_GAP_DEG`` = 10 deg apart), the map has an
+  unstable fixed point (within its error) between them -- in theta_bar, i.e. between the
+  theta_bar of the map's probes started from those alphas, where it has them (the
+  capsule leaves alpha during the discarded transient), else between the alphas.
 """
 from __future__ import annotations
 
@@ -60,14 +62,22 @@ def check_case(case: str, drift: dict, rows: list[dict]) -> dict:
                          f"{eq:.2f}")
     ok_unstable = True
     by_alpha = sorted(settled, key=lambda r: _f(r["alpha_deg"]))
+    # where the map has a probe from alpha, the interval is in theta_bar: the probes'
+    # theta_bar after the transient (the capsule leaves alpha within the discarded part)
+    bar_of = {s["theta0_deg"]: s["theta_bar_deg"] for s in drift["samples"]
+              if s.get("theta0_deg") is not None and s.get("theta_bar_deg") is not None}
     for a, b in zip(by_alpha, by_alpha[1:]):
         if abs(_f(a["theta_bar_eq"]) - _f(b["theta_bar_eq"])) > BRANCH_GAP_DEG:
-            lo, hi = _f(a["alpha_deg"]), _f(b["alpha_deg"])
-            if not any(lo < f["theta_bar_deg"] < hi for f in unstable):
+            al, ah = _f(a["alpha_deg"]), _f(b["alpha_deg"])
+            lo, hi = bar_of.get(al, al), bar_of.get(ah, ah)
+            hit = [f for f in unstable
+                   if f["theta_bar_deg"] + f["err_deg"] >= lo and f["theta_bar_deg"] - f["err_deg"] <= hi]
+            where = f"alpha {al:g} and {ah:g} (theta_bar {lo:.2f} and {hi:.2f} in their probes)"
+            if not hit:
                 ok_unstable = False
-                notes.append(f"no unstable fixed point between alpha {lo:g} and {hi:g} (different branches)")
+                notes.append(f"no unstable fixed point between {where}; different branches")
             else:
-                notes.append(f"branches split between alpha {lo:g} and {hi:g}")
+                notes.append(f"unstable fixed point between {where}")
     unsettled = [r for r in mine if r not in settled]
     if unsettled:
         notes.append("not settled (not checked): alpha " + ", ".join(f"{_f(r['alpha_deg']):g}" for r in unsettled))
