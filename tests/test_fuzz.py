@@ -228,6 +228,10 @@ def check_scene_text(case):
 # scene_from_toml turn it into SceneError "not valid TOML here (... nested too deeply)")
 @example(case=("[capsule]\nshape = " + fz.deep_value_text(1000, "array") + "\n", ["deep-array"]))
 @example(case=("[flow]\nkind = " + fz.deep_value_text(400, "inline") + "\n", ["deep-inline"]))
+# crash found (slow run): an integer literal of more than 4300 digits: tomllib raises a plain
+# ValueError (Python's int-string limit), not TOMLDecodeError (fix: load_scene, scene_from_toml,
+# load_sweep and the sweep.base read catch ValueError, the superclass of all three)
+@example(case=("[time]\nt_end = " + "9" * 4301 + "\n", ["big-int"]))
 # crash found: capsule.shape = "~nosuchuser/m.vtu" (RuntimeError from Path.expanduser) and a
 # 300-character name (OSError ENAMETOOLONG from Path.is_file) escaped the shape validator
 # (fix: scene.CapsuleSection._shape turns both into the capsule.shape message)
@@ -249,7 +253,11 @@ def check_sets(sets):
 
 @settings(FUZZ, max_examples=FAST["set"])
 @given(sets=fz.set_lists)
-# the capsule.shape crashes of test_fuzz_scene_file, through --set
+# the capsule.shape crashes of test_fuzz_scene_file, through --set; and a --set value of more than
+# 4300 digits or nested 1000 deep (ValueError / RecursionError out of scene._parse_value; fix: it
+# takes such a value as a bare string, which the validation then refuses)
+@example(sets=["time.t_end=" + "9" * 4301])
+@example(sets=["capsule.orientation_deg=" + fz.deep_value_text(1000, "array")])
 @example(sets=["capsule.shape='~nosuchuser_fz/m.vtu'"])
 @example(sets=["capsule.shape=" + "a" * 300])
 def test_fuzz_set_overrides(sets):
@@ -309,6 +317,9 @@ def check_sweep_text(case):
 @example(case=(f'[sweep]\nout = "{fz.OUT_TOKEN}"\n[[chains]]\naxis = "flow.capillary_number"\nvalues = ['
                + ", ".join(["0.5"] * 1000) + ']\ndirection = "both"\nacross = {"capsule.theta0_deg" = ['
                + ", ".join(["5.0"] * 100) + "]}\n", ["chains"]))
+# the 4300-digit crash of test_fuzz_scene_file, in a sweep file and in its sweep.base file
+@example(case=(f'[sweep]\nout = "{fz.OUT_TOKEN}"\n[axes]\nflow.capillary_number = [' + "9" * 4301 + "]\n",
+               ["axis"]))
 # the same nesting crash as for scene files, in a sweep file
 @example(case=(f'[sweep]\nout = "{fz.OUT_TOKEN}"\n[axes]\nflow.capillary_number = '
                + fz.deep_value_text(1000, "array") + "\n", ["deep-array"]))

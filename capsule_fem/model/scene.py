@@ -569,7 +569,7 @@ def _parse_value(text: str) -> Any:
     """An override value: any TOML value (number, bool, array, quoted string) or a bare string."""
     try:
         return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (ValueError, RecursionError):  # TOMLDecodeError, an integer of > 4300 digits, deep nesting
         return text
 
 
@@ -649,7 +649,7 @@ def load_scene(path, overrides=None) -> Scene:
         raise SceneError(f"{path}: scene file not found")
     try:
         data = tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except ValueError as exc:  # TOMLDecodeError, UnicodeDecodeError, an integer of > 4300 digits
         raise SceneError(f"{path}: not valid TOML ({exc})") from None
     except OSError as exc:  # unreadable (permissions)
         raise SceneError(f"{path}: cannot be read ({_os_reason(exc)})") from None
@@ -679,7 +679,7 @@ def scene_to_toml(scene: Scene) -> str:
 def scene_from_toml(text: str, source: str = "scene") -> Scene:
     try:
         data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
+    except ValueError as exc:  # TOMLDecodeError, or an integer of more than 4300 digits
         raise SceneError(f"{source}: not valid TOML ({exc})") from None
     except RecursionError:
         raise SceneError(f"{source}: not valid TOML here ({TOO_DEEP})") from None

@@ -439,7 +439,7 @@ def parse_sweep(data: dict, source: str = "sweep", base_dir: str | Path = ".", t
                              "scene file (relative to the sweep file) or inline [base.*] tables")
         try:
             base = tomllib.loads(p.read_text())
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        except ValueError as exc:  # TOMLDecodeError, UnicodeDecodeError, an integer of > 4300 digits
             raise SweepError(f"{source}: sweep.base: {p} is not valid TOML ({exc})") from None
         except OSError as exc:
             raise SweepError(f"{source}: sweep.base: {p} cannot be read ({_os_reason(exc)})") from None
@@ -568,7 +568,7 @@ def load_sweep(path) -> Sweep:
     try:
         text = path.read_text()
         data = tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except ValueError as exc:  # TOMLDecodeError, UnicodeDecodeError, an integer of > 4300 digits
         raise SweepError(f"{path}: not valid TOML ({exc})") from None
     except OSError as exc:
         raise SweepError(f"{path}: cannot be read ({_os_reason(exc)})") from None
