@@ -312,15 +312,15 @@ def test_finished_probes_are_not_run_again_and_are_measured(tiny_scene, tmp_path
     assert abs(u["theta_bar_deg"] - 20.0) <= _interp_bound(_bistable, below, above) + 3 * u["err_deg"]
 
 
-@pytest.mark.slow
 def test_tiny_drift_map_end_to_end_and_rerun_runs_nothing(tiny_scene, tmp_path, capsys):
     """Two probes of a 42-node capsule to t = 12 on one worker; then the same command
     again must run no probe (the sweep's run identity, capsule_fem.sweep.spec) and write
     the same samples; then with --from one of them, exactly one probe more.  (Behaviour
     only: t = 12 is a fraction of the drift time, nothing physical is asserted here; the
-    physics is checked against the long runs in docs/reports/reproduction.md.)  Marked
-    slow: 60 s on 2 loaded cores (three local Dask clusters, Numba compiling in each
-    worker); the fast test above covers the skip of finished probes without simulating."""
+    physics is checked against the long runs in docs/reports/reproduction.md.)  9 s
+    measured with the 2 cores lightly shared, 60 s at a load average of about 12 (two local
+    Dask clusters start, Numba compiles in each worker), so not marked slow; the test
+    above covers the skip of finished probes without simulating."""
     out = tmp_path / "map"
     argv = ["drift", str(tiny_scene), "--theta0", "30,60", "--t-probe", "12", "--discard", "2",
             "--workers", "1", "--out", str(out), "--quiet"]
