@@ -296,4 +296,12 @@ class Segment:
             progress.log(f"done: t = {self.t:g}, {self.step} steps, {wall:.1f} s wall "
                          f"({1e3 * s['wall_per_step_s']:.3g} ms/step); "
                          f"theta = {fmt(fin['theta_deg'])} deg, D = {fmt(fin['taylor_deformation'])}, "
-                         f"[eta] = {fmt(fin['intrinsic_viscosity'])}; summary in {out / SUMMARY}")
+                         f"{self._rheology_text(fin, fmt)}; summary in {out / SUMMARY}")
+
+    @staticmethod
+    def _rheology_text(final: dict, fmt) -> str:
+        """The flow's own viscosity for the closing line ([eta] in shear, [eta_P] in planar
+        extension; summary.json holds null for the other flow's keys)."""
+        if final.get("intrinsic_viscosity") is None and "intrinsic_extensional_viscosity" in final:
+            return f"[eta_P] = {fmt(final['intrinsic_extensional_viscosity'])}"
+        return f"[eta] = {fmt(final.get('intrinsic_viscosity'))}"
