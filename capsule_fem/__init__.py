@@ -18,7 +18,7 @@ The subpackages, one concern each: ``mesh`` (surfaces, topology, files), ``membr
 (laws, finite elements, bending), ``stokes`` (Green's functions, flows, the boundary-integral
 solver), ``stepping`` (integrators, guards, time step), ``model`` (scene, model, node motion,
 markers), ``rundir`` (the run directory's files), ``run`` (the time loop), ``post`` (shape,
-orbits, rheology), ``pictures``, ``sweep`` and ``cli``.
+orbits, rheology), ``pictures``, ``sweep``, ``drift`` (orbit-drift maps) and ``cli``.
 """
 from __future__ import annotations
 
@@ -65,8 +65,9 @@ _FRONT = {
     "sequence_image": "pictures.sequence", "load_frames": "pictures.sequence",
     "write_movie": "pictures.sequence", "plot_run": "pictures.plots",
     "plot_theta_bar": "pictures.plots", "plot_bifurcation": "pictures.plots",
-    # sweeps
+    # sweeps, and orbit-drift maps (sweeps of short probes)
     "load_sweep": "sweep.spec", "SweepError": "sweep.spec", "run_sweep": "sweep.execute",
+    "drift_map": "drift.probes", "DriftError": "drift.probes",
 }
 
 __all__ = sorted(_FRONT) + ["__version__"]
