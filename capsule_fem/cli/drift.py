@@ -76,7 +76,11 @@ def cmd_drift(args) -> int:
 
 def add_drift_parser(subparsers) -> None:
     """Register ``drift`` on an argparse ``subparsers`` object (handler via set_defaults)."""
-    from capsule_fem.drift.probes import DEFAULT_T_DISCARD, DEFAULT_T_PROBE, QUANTITIES
+    from capsule_fem.drift.defaults import (
+        DEFAULT_T_DISCARD,
+        DEFAULT_T_PROBE,
+        QUANTITIES,
+    )
 
     p = subparsers.add_parser(
         "drift", help="orbit-drift map: fixed orbits (stable and unstable) from short probes",

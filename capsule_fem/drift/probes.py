@@ -29,23 +29,31 @@ import math
 import time
 from pathlib import Path
 
-import numpy as np
-
-from capsule_fem.model.scene import Scene, SceneError, load_scene, parse_scene, scene_to_dict
+from capsule_fem.model.scene import (
+    Scene,
+    SceneError,
+    load_scene,
+    parse_scene,
+    scene_to_dict,
+)
 from capsule_fem.rundir.atomic import write_json_atomic
 from capsule_fem.rundir.diagnostics import read_diagnostics
 from capsule_fem.rundir.names import CHECKPOINT, DIAGNOSTICS, SCENE, SUMMARY
-from capsule_fem.sweep.spec import RunSpec, SweepError, identity_hash, parse_sweep, run_identity
+from capsule_fem.sweep.spec import (
+    RunSpec,
+    SweepError,
+    identity_hash,
+    parse_sweep,
+    run_identity,
+)
 
 from .rate import SIGNIFICANCE, drift_rate, fixed_points, orbit_constant_deg
 
 __all__ = ["drift_map", "DriftError", "probe_sweep", "measure_probe", "DEFAULT_THETA0",
            "DEFAULT_T_PROBE", "DEFAULT_T_DISCARD", "QUANTITIES", "DRIFT_JSON", "DRIFT_PNG"]
 
-DEFAULT_THETA0 = (5.0, 30.0, 60.0, 85.0)
-DEFAULT_T_PROBE = 60.0
-DEFAULT_T_DISCARD = 10.0
-QUANTITIES = ("theta", "orbit-constant")
+from .defaults import DEFAULT_T_DISCARD, DEFAULT_T_PROBE, DEFAULT_THETA0, QUANTITIES
+
 DRIFT_JSON, DRIFT_PNG = "drift.json", "drift.png"
 FORMAT_VERSION = 1
 
