@@ -143,3 +143,27 @@ def test_simple_shear_keys_unchanged_and_rigid_limit(shear, capsys):
     text = capsys.readouterr().out
     m = re.search(r"\[eta\] = (\S+) \+- \S+, N1 = \S+ \+- \S+, N2 = \S+ \+- \S+ \(over", text)
     assert m and math.isclose(float(m[1]), 2.5, rel_tol=RTOL) and "eta_P" not in text, text
+
+
+def test_sweep_table_carries_the_flow_s_own_rheology(planar, shear):
+    """results.csv rows (capsule_fem.sweep.results.run_row): a planar-extension run fills the
+    extensional columns and leaves the shear ones empty; a shear run the other way round."""
+    from types import SimpleNamespace
+
+    from capsule_fem.rundir.parameters import read_parameters
+    from capsule_fem.sweep.results import run_row
+
+    sweep = SimpleNamespace(axes={}, analyze=True)
+    rows = {}
+    for name, (out, _) in (("planar", planar), ("shear", shear)):
+        spec = SimpleNamespace(run_dir=str(out), t_end=T_END, run_id=name, label="", chain="",
+                               chain_step=None, predecessor=None, scene=read_parameters(out),
+                               overrides={})
+        rows[name] = run_row(spec, sweep)
+        assert rows[name]["status"] == "completed"
+    for name, filled, empty in (("planar", EXT_KEYS, SHEAR_KEYS), ("shear", SHEAR_KEYS, EXT_KEYS)):
+        assert all(math.isfinite(rows[name][k]) for k in filled), name
+        assert all(math.isnan(rows[name][k]) for k in empty), name
+    # the same values as the run's own analysis (rigid-sphere limits as above)
+    assert math.isclose(rows["planar"]["intrinsic_extensional_viscosity"], 10.0, rel_tol=RTOL)
+    assert math.isclose(rows["shear"]["intrinsic_viscosity"], 2.5, rel_tol=RTOL)

@@ -56,7 +56,12 @@ _COVERED = {"flow.capillary_number", "flow.viscosity_ratio", "membrane.bending_m
             "capsule.mesh_level", "membrane.law"}
 _HEAD = ["run_id", "status", "label", "chain", "chain_step", "initial_state_from"]
 _TAIL = ["t_end", "t_final", "wall_s", "steps", "attempts", "theta_bar_eq", "theta_bar_err", "settled",
-         "mode", "intrinsic_viscosity", "N1", "N2", "values_from", "error", "run_dir"]
+         "mode", "intrinsic_viscosity", "N1", "N2", "intrinsic_extensional_viscosity",
+         "intrinsic_second_extensional_viscosity", "values_from", "error", "run_dir"]
+# the flows' own rheology (capsule_fem.post.rheology): shear runs fill the first three,
+# planar-extension runs the last two, the others stay empty
+_RHEOLOGY = ("intrinsic_viscosity", "N1", "N2", "intrinsic_extensional_viscosity",
+             "intrinsic_second_extensional_viscosity")
 _NAN = float("nan")
 
 
@@ -129,8 +134,8 @@ def run_row(spec, sweep, refresh_analysis: bool = True) -> dict:
                 sec, key = k.split(".", 1)
                 v = spec.scene.get(sec, {}).get(key)
             row[k] = json.dumps(v) if isinstance(v, (list, dict)) else v
-    row.update(theta_bar_eq=_NAN, theta_bar_err=_NAN, settled="", mode="",
-               intrinsic_viscosity=_NAN, N1=_NAN, N2=_NAN, values_from="")
+    row.update(theta_bar_eq=_NAN, theta_bar_err=_NAN, settled="", mode="", values_from="",
+               **dict.fromkeys(_RHEOLOGY, _NAN))
     if summary is not None:
         row.update(t_final=summary.get("t_final"), wall_s=summary.get("wall_s"), steps=summary.get("steps"))
     else:
@@ -152,8 +157,8 @@ def run_row(spec, sweep, refresh_analysis: bool = True) -> dict:
         src.append("summary.json")
     if a:
         row["mode"] = a.get("mode") or ""
-    rheo_a = a is not None and a.get("intrinsic_viscosity") is not None
-    for k in ("intrinsic_viscosity", "N1", "N2"):
+    rheo_a = a is not None and any(a.get(k) is not None for k in _RHEOLOGY)
+    for k in _RHEOLOGY:
         row[k] = _num(a.get(k)) if rheo_a else _num(avg.get(k))
     if not rheo_a and "summary.json" not in src:
         src.append("summary.json")
