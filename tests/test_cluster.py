@@ -40,19 +40,7 @@ pytestmark = pytest.mark.skipif(not (DASK.is_file() and CAPSULE_FEM.is_file()),
                                 reason=f"CLUSTER NOT TESTED: no dask / capsule-fem executables in {BIN} "
                                        "(install the package with its dependencies into this environment)")
 
-TINY = """
-[base.capsule]
-shape = "sphere"
-mesh_level = 1
-[base.membrane]
-bending_modulus = 0.0
-[base.time]
-t_end = 0.5
-[base.output]
-diagnostics_every = 0.05
-vtk_every = 0.0
-checkpoint_every = 0.1
-"""
+from helpers.sweeps import TINY  # noqa: E402
 # a small dt_factor: ~1800 steps, long enough (seconds) to be caught between checkpoints
 SLOW = TINY.replace("t_end = 0.5", "t_end = 1.0\ndt_factor = 0.005")
 

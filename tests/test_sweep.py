@@ -29,19 +29,7 @@ from capsule_fem.sweep.task import STATUS_FILE, supports_continuation
 # float64 round-off on times that the runner lands on exactly (runner.py docstring)
 T_RTOL = 1e-12
 
-TINY = """
-[base.capsule]
-shape = "sphere"
-mesh_level = 1
-[base.membrane]
-bending_modulus = 0.0
-[base.time]
-t_end = 0.5
-[base.output]
-diagnostics_every = 0.05
-vtk_every = 0.0
-checkpoint_every = 0.1
-"""
+from helpers.sweeps import TINY  # noqa: E402
 
 
 def _write(tmp_path, body, name="s.toml", out="out"):

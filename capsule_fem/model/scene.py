@@ -78,7 +78,7 @@ else:  # pragma: no cover
 __all__ = ["SceneError", "Scene", "CapsuleSection", "MembraneSection", "FlowSection",
            "TimeSection", "OutputSection", "load_scene", "parse_scene", "scene_to_toml",
            "scene_to_dict", "scene_from_toml", "apply_overrides", "SHAPES", "LAWS", "FLOWS", "SCHEMES",
-           "ACCURACY_PRESETS", "RESUMABLE_CHANGES", "scene_differences"]
+           "ACCURACY_PRESETS", "RESUMABLE_CHANGES", "scene_differences", "os_error_reason"]
 
 SHAPES = ("sphere", "prolate", "oblate")
 LAWS = ("skalak", "neo-hookean", "tension")
@@ -194,7 +194,7 @@ class CapsuleSection(_Section):
             found = p.is_file()
         except (OSError, RuntimeError) as exc:
             raise ValueError(f'must be "sphere", "prolate", "oblate" or the path of a mesh file; '
-                             f'{_short(v)} cannot be a path ({_os_reason(exc)})') from None
+                             f'{_short(v)} cannot be a path ({os_error_reason(exc)})') from None
         if not found:
             raise ValueError(f'must be "sphere", "prolate", "oblate" or the path of a mesh file; '
                              f'{v!r} is none of these (no file {p})')
@@ -367,7 +367,10 @@ class TimeSection(_Section):
         reproduces the run."""
         if isinstance(data, dict) and isinstance(data.get("tolerance"), (int, float)) \
                 and not isinstance(data.get("tolerance"), bool) and data["tolerance"] > 0:
-            from capsule_fem.stepping.control import TOLERANCE_BENDING_DT_FACTOR, TOLERANCE_DT_FACTOR
+            from capsule_fem.stepping.control import (
+                TOLERANCE_BENDING_DT_FACTOR,
+                TOLERANCE_DT_FACTOR,
+            )
             data = {"dt_factor": TOLERANCE_DT_FACTOR, "bending_dt_factor": TOLERANCE_BENDING_DT_FACTOR,
                     **data}
         return data
@@ -497,7 +500,7 @@ def _allowed(section: str, key: str) -> str:
     return getattr(ann, "__name__", str(ann))
 
 
-def _os_reason(exc: BaseException) -> str:
+def os_error_reason(exc: BaseException) -> str:
     """The reason of an OSError without the (possibly very long) file name; else the message."""
     return exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
 
@@ -644,7 +647,7 @@ def load_scene(path, overrides=None) -> Scene:
     try:
         found = path.is_file()
     except OSError as exc:  # e.g. a name longer than the OS allows
-        raise SceneError(f"{path}: cannot be a scene file ({_os_reason(exc)})") from None
+        raise SceneError(f"{path}: cannot be a scene file ({os_error_reason(exc)})") from None
     if not found:
         raise SceneError(f"{path}: scene file not found")
     try:
@@ -652,7 +655,7 @@ def load_scene(path, overrides=None) -> Scene:
     except ValueError as exc:  # TOMLDecodeError, UnicodeDecodeError, an integer of > 4300 digits
         raise SceneError(f"{path}: not valid TOML ({exc})") from None
     except OSError as exc:  # unreadable (permissions)
-        raise SceneError(f"{path}: cannot be read ({_os_reason(exc)})") from None
+        raise SceneError(f"{path}: cannot be read ({os_error_reason(exc)})") from None
     except RecursionError:  # tomllib recurses into nested arrays and inline tables
         raise SceneError(f"{path}: not valid TOML here ({TOO_DEEP})") from None
     data = apply_overrides(data, overrides)

@@ -73,7 +73,7 @@ from capsule_fem.model.scene import (
     TOO_DEEP,
     Scene,
     SceneError,
-    _os_reason,
+    os_error_reason,
     parse_scene,
     scene_to_dict,
 )
@@ -433,7 +433,7 @@ def parse_sweep(data: dict, source: str = "sweep", base_dir: str | Path = ".", t
             found = p.is_file()
         except (OSError, RuntimeError) as exc:
             raise SweepError(f"{source}: sweep.base: {_shown(s.base)[:80]!r} cannot be a path "
-                             f"({_os_reason(exc)}); allowed: the path of a scene file") from None
+                             f"({os_error_reason(exc)}); allowed: the path of a scene file") from None
         if not found:
             raise SweepError(f"{source}: sweep.base: scene file {_shown(p)} not found; allowed: the path of a "
                              "scene file (relative to the sweep file) or inline [base.*] tables")
@@ -442,7 +442,7 @@ def parse_sweep(data: dict, source: str = "sweep", base_dir: str | Path = ".", t
         except ValueError as exc:  # TOMLDecodeError, UnicodeDecodeError, an integer of > 4300 digits
             raise SweepError(f"{source}: sweep.base: {p} is not valid TOML ({exc})") from None
         except OSError as exc:
-            raise SweepError(f"{source}: sweep.base: {p} cannot be read ({_os_reason(exc)})") from None
+            raise SweepError(f"{source}: sweep.base: {p} cannot be read ({os_error_reason(exc)})") from None
         except RecursionError:
             raise SweepError(f"{source}: sweep.base: {p} is not valid TOML here ({TOO_DEEP})") from None
         for sec, table in (f.base or {}).items():  # inline [base.*] keys override the file's
@@ -562,7 +562,7 @@ def load_sweep(path) -> Sweep:
     try:
         found = path.is_file()
     except OSError as exc:
-        raise SweepError(f"{path}: cannot be a sweep file ({_os_reason(exc)})") from None
+        raise SweepError(f"{path}: cannot be a sweep file ({os_error_reason(exc)})") from None
     if not found:
         raise SweepError(f"{path}: sweep file not found")
     try:
@@ -571,7 +571,7 @@ def load_sweep(path) -> Sweep:
     except ValueError as exc:  # TOMLDecodeError, UnicodeDecodeError, an integer of > 4300 digits
         raise SweepError(f"{path}: not valid TOML ({exc})") from None
     except OSError as exc:
-        raise SweepError(f"{path}: cannot be read ({_os_reason(exc)})") from None
+        raise SweepError(f"{path}: cannot be read ({os_error_reason(exc)})") from None
     except RecursionError:
         raise SweepError(f"{path}: not valid TOML here ({TOO_DEEP})") from None
     return parse_sweep(data, source=str(path), base_dir=path.resolve().parent, text=text)
