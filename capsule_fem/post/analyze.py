@@ -61,10 +61,6 @@ def _load(run_dir: Path) -> dict:
     return d
 
 
-def _parameters(run_dir: Path):
-    return read_parameters(run_dir)
-
-
 def _flow(params) -> str:
     """The run's flow.kind; simple shear (the 0.1 default) when it cannot be read."""
     from .rheology import FLOW_QUANTITIES
@@ -115,7 +111,7 @@ def analyze_run(run_dir, window=50.0, span=None, tol_deg=None) -> dict:
         "period_source": per.source,
         "period_cycles": per.cycles,
     }
-    params = _parameters(run_dir)
+    params = read_parameters(run_dir)
     flow = _flow(params)
     rheo = {}
     if "particle_stress" in d and np.asarray(d["particle_stress"]).shape[1:] == (3, 3):

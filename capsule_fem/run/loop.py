@@ -193,8 +193,8 @@ class Segment:
         dt_ad, limit = time_step(l_min, model.capillary_number, sc.time.dt_factor,
                                  model.bending_modulus, sc.time.bending_dt_factor, sc.time.max_dt)
         t_ev = min([ob.schedule.next_time for ob in self.observers] + [sc.time.t_end])
-        before = Snapshot(state, t, self.step, self.dt, self.integ.history(),
-                          self.event_indices(), model.solver_state())
+        # what the step changes, kept for last_good.npz (the event indices it does not change)
+        history, solver_w = self.integ.history(), model.solver_state()
         if self.tolerance > 0.0:
             # v_n first: the error estimate of the step depends on h through a known
             # polynomial, so the controller picks h before the step (no rejections)
@@ -210,7 +210,8 @@ class Segment:
             t_new = t_ev if lands else t + h
             self.guards.check(model.nodes(new), nodes, t_new)
         except InstabilityError as exc:
-            self.checkpoint(LAST_GOOD, before)
+            self.checkpoint(LAST_GOOD, Snapshot(state, t, self.step, self.dt, history,
+                                                self.event_indices(), solver_w))
             raise self._explain(exc, limit) from None
         self.state, self.t = model.project_markers(new), t_new
         self.step += 1
