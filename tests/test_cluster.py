@@ -252,9 +252,9 @@ def test_sweep_on_dask_scheduler_and_worker_processes(tmp_path, cluster):
     # (running the same command again runs nothing: tests/test_sweep.py, on a LocalCluster)
 
 
-def test_dead_worker_host_then_the_same_command_again_resumes_from_the_checkpoint(tmp_path, cluster):
-    # the whole allocation dies: the worker host mid-run, then the sweep's client; a new
-    # worker joins and the same command is run again
+def _kill_host_mid_run(tmp_path, cluster):
+    """A one-run sweep on one worker host, killed once the run is past its first checkpoint:
+    (sweep file, out, the dead host, the sweep process, run dir, the run's pid, checkpoint t)."""
     p = _sweep_file(tmp_path, SLOW, "flow.capillary_number = [0.2]")
     out = tmp_path / "out"
     host = cluster.start_worker()
@@ -262,6 +262,13 @@ def test_dead_worker_host_then_the_same_command_again_resumes_from_the_checkpoin
     cluster.wait_scheduler()
     run_dir, pid, t_ck = _wait(lambda: _in_progress(out), RUN_S, "a run past its first checkpoint")
     cluster.kill_host(host)
+    return p, out, host, sweep, run_dir, pid, t_ck
+
+
+def test_dead_worker_host_then_the_same_command_again_resumes_from_the_checkpoint(tmp_path, cluster):
+    # the whole allocation dies: the worker host mid-run, then the sweep's client; a new
+    # worker joins and the same command is run again
+    p, out, host, sweep, run_dir, pid, t_ck = _kill_host_mid_run(tmp_path, cluster)
     assert pid not in (host.pid, sweep.pid)   # the run was in the worker process, under the nanny
     sweep.kill()                               # the client dies too (e.g. the job's end)
     sweep.wait(timeout=30)
@@ -278,13 +285,7 @@ def test_dead_worker_host_then_the_same_command_again_resumes_from_the_checkpoin
 def test_dead_worker_host_is_resumed_by_a_new_worker_within_the_same_command(tmp_path, cluster):
     # the scheduler keeps the task of a dead worker and gives it to the next worker that
     # joins: the running `capsule-fem sweep` finishes without being restarted
-    p = _sweep_file(tmp_path, SLOW, "flow.capillary_number = [0.2]")
-    out = tmp_path / "out"
-    host = cluster.start_worker()
-    sweep = cluster.sweep(p, out)
-    cluster.wait_scheduler()
-    run_dir, pid, t_ck = _wait(lambda: _in_progress(out), RUN_S, "a run past its first checkpoint")
-    cluster.kill_host(host)
+    p, out, host, sweep, run_dir, pid, t_ck = _kill_host_mid_run(tmp_path, cluster)
     _wait(lambda: cluster.scheduler_state()[0] == 0, START_S, "the scheduler to notice the dead worker")
     assert sweep.poll() is None                # the sweep waits for a worker
     cluster.start_worker()
