@@ -10,6 +10,8 @@ import pytest
 from capsule_fem.model.scene import load_scene
 
 from helpers.examples import PAPER, load_example_module
+
+ROOT = PAPER.parent.parent
 from helpers.synthetic_run import make_run
 
 
@@ -128,3 +130,32 @@ def test_report_case_wall_takes_the_largest_of_log_and_run_counters(tmp_path):
     save_checkpoint(run / "checkpoint.npz", state=np.zeros(3), t=1.0, dt=0.1, step=10, scene_toml="",
                     wall_s=40.0)
     assert rp.case_wall_s(run) == 40.0
+
+
+def test_report_model_column_names_the_conventions_that_differ(tmp_path):
+    # Bookkeeping, exact (issue 16, item 3): a run's model is "face value" when every
+    # convention key has its default, else the keys that differ; the agreement count is per
+    # model over the judged 162-node rows; an old table without the column reads as face value.
+    rp = load_example_module(PAPER / "report.py")
+    from capsule_fem.model.scene import Scene
+    assert rp.model_label(Scene()) == rp.FACE_VALUE
+    sc = Scene.model_validate({"membrane": {"bending_force": "variational", "spontaneous_curvature": 0.0}})
+    assert rp.model_label(sc) == "membrane.bending_force=variational; membrane.spontaneous_curvature=0.0"
+    rows = [{"model": "face value", "mesh_level": 2, "agrees": "yes"},
+            {"model": "face value", "mesh_level": 2, "agrees": "no"},
+            {"model": "face value", "mesh_level": 3, "agrees": "yes"},      # 642 nodes: not counted
+            {"model": "face value", "mesh_level": 2, "agrees": ""},         # not settled: not judged
+            {"model": "m2", "mesh_level": 2, "agrees": "yes"}]
+    assert rp.agreement_counts(rows) == {"face value": (1, 2), "m2": (1, 1)}
+    old = tmp_path / "t.csv"
+    old.write_text("case,mesh_level,agrees,capillary_number\nA_x,2,yes,0.2\n")
+    (row,) = rp.read_table(old)
+    assert row["model"] == rp.FACE_VALUE and row["mesh_level"] == 2 and row["capillary_number"] == 0.2
+
+
+def test_reproduction_table_agreement_count_is_the_reports():
+    # The published table (docs/data/reproduction_table.csv) against the report's summary
+    # sentence, "17 of the 32 settled cases reach the paper's orbit mode" (162 nodes).
+    rp = load_example_module(PAPER / "report.py")
+    rows = rp.read_table(ROOT / "docs" / "data" / "reproduction_table.csv")
+    assert rp.agreement_counts(rows)[rp.FACE_VALUE] == (17, 32)

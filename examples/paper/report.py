@@ -59,9 +59,62 @@ PAPER = {
     ("C", 2.0): {"all": ("0", "rolling")},
 }
 
-COLUMNS = ["case", "set", "mesh_level", "capillary_number", "alpha_deg", "paper_theta_bar_eq", "paper_mode",
+COLUMNS = ["model", "case", "set", "mesh_level", "capillary_number", "alpha_deg", "paper_theta_bar_eq", "paper_mode",
            "theta_bar_eq", "theta_bar_eq_err", "mode", "agrees", "t_end", "t_settled", "period",
            "eta", "eta_err", "N1", "N1_err", "N2", "N2_err", "wall_s", "status"]
+
+
+# The model conventions a run may differ in (issue 16): a run's model is "face value" when
+# each of these scene keys has its default (the paper's equations read at face value, with
+# today's discretisation), else the list of the keys that differ.
+MODEL_KEYS = (("membrane", "bending_force"), ("membrane", "spontaneous_curvature"),
+              ("membrane", "spontaneous_curvature_gradient"), ("flow", "formulation"),
+              ("flow", "single_layer_rule"), ("capsule", "mesh_mapping"), ("capsule", "axis_through"))
+FACE_VALUE = "face value"
+
+
+def model_label(scene) -> str:
+    """The model of a run's resolved scene: "face value" or "key=value; ..." of the
+    convention keys that differ from the scene defaults (a key this version lacks is skipped)."""
+    from capsule_fem.model.scene import Scene
+
+    default = Scene()
+    diff = []
+    for sec, key in MODEL_KEYS:
+        if not hasattr(getattr(default, sec), key):
+            continue
+        v, d = getattr(getattr(scene, sec), key), getattr(getattr(default, sec), key)
+        if v != d:
+            diff.append(f"{sec}.{key}={v}")
+    return "; ".join(diff) or FACE_VALUE
+
+
+def agreement_counts(rows) -> dict:
+    """model -> (cases on the paper's mode, cases judged): the 162-node cases only (the
+    paper's resolution), as in the report's summary."""
+    out = {}
+    for r in rows:
+        if str(r.get("mesh_level")) != "2" or r.get("agrees") not in ("yes", "no"):
+            continue
+        yes, n = out.get(r.get("model") or FACE_VALUE, (0, 0))
+        out[r.get("model") or FACE_VALUE] = (yes + (r["agrees"] == "yes"), n + 1)
+    return out
+
+
+def read_table(path: Path) -> list[dict]:
+    """The rows of an earlier reproduction_table.csv (a file without a ``model`` column
+    holds face-value rows: the column came with issue 16)."""
+    if not path.is_file():
+        return []
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    for r in rows:
+        r["model"] = r.get("model") or FACE_VALUE
+        r["mesh_level"] = int(r["mesh_level"])
+        for k in ("capillary_number", "alpha_deg", "theta_bar_eq", "theta_bar_eq_err", "t_end", "t_settled",
+                  "period", "eta", "eta_err", "N1", "N1_err", "N2", "N2_err", "wall_s"):
+            r[k] = float(r[k]) if r.get(k) not in (None, "") else float("nan")
+    return rows
 
 
 def paper_expectation(set_name: str, ca: float, alpha: float):
@@ -119,7 +172,7 @@ def case_row(run_dir: Path) -> dict | None:
     wall = case_wall_s(run_dir)
     theta = a.get("theta_bar_eq")
     theta = float("nan") if theta is None else float(theta)
-    return {"case": name, "set": set_name, "mesh_level": sc.capsule.mesh_level, "capillary_number": ca,
+    return {"model": model_label(sc), "case": name, "set": set_name, "mesh_level": sc.capsule.mesh_level, "capillary_number": ca,
             "alpha_deg": alpha, "paper_theta_bar_eq": exp_theta, "paper_mode": exp_mode,
             "theta_bar_eq": theta, "theta_bar_eq_err": a.get("theta_bar_eq_uncertainty"),
             "mode": a.get("mode") or "", "agrees": _mode_agrees(exp_mode, a.get("mode") or "", theta),
@@ -204,20 +257,27 @@ def update_doc(doc: Path, table_md: str, images, image_dir: str = "images") -> N
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--runs-root", default="runs/paper")
+    p.add_argument("--runs-root", default=["runs/paper"], nargs="+",
+                   help="one or more folders of run directories (one per model, e.g. runs/paper and a "
+                        "variant's); rows of the table already in OUT/data whose (model, case) is not "
+                        "among them are kept")
     p.add_argument("--out", default="docs")
     p.add_argument("--no-pictures", action="store_true")
     p.add_argument("--update-doc", default=None, metavar="MD",
                    help="also put the table and the picture links into MD between its markers "
                         "(docs/reports/reproduction.md)")
     o = p.parse_args(argv)
-    root, out = Path(o.runs_root), Path(o.out)
-    rows = [r for d in sorted(root.iterdir()) if d.is_dir() and (r := case_row(d))] if root.is_dir() else []
+    roots, out = [Path(r) for r in o.runs_root], Path(o.out)
+    rows = [r for root in roots if root.is_dir() for d in sorted(root.iterdir())
+            if d.is_dir() and (r := case_row(d))]
     if not rows:
-        print(f"report: no analysed runs under {root}", file=sys.stderr)
+        print(f"report: no analysed runs under {', '.join(map(str, roots))}", file=sys.stderr)
         return 1
+    fresh = {(r["model"], r["case"]) for r in rows}
+    rows += [r for r in read_table(out / "data" / "reproduction_table.csv") if (r["model"], r["case"]) not in fresh]
+    root = roots[0]
     order = {"A": 0, "B": 1, "C": 2, "U": 3}
-    rows.sort(key=lambda r: (order.get(r["set"], 9), r["mesh_level"], r["capillary_number"], r["alpha_deg"],
+    rows.sort(key=lambda r: (r["model"] != FACE_VALUE, r["model"], order.get(r["set"], 9), r["mesh_level"], r["capillary_number"], r["alpha_deg"],
                              r["case"]))
     (out / "data").mkdir(parents=True, exist_ok=True)
     with open(out / "data" / "reproduction_table.csv", "w", newline="") as fh:
@@ -226,11 +286,14 @@ def main(argv=None) -> int:
         for r in rows:
             w.writerow({k: ("" if (isinstance(r[k], float) and r[k] != r[k]) or r[k] is None else r[k])
                         for k in COLUMNS})
-    md = markdown(rows)
+    for model, (yes, n) in agreement_counts(rows).items():
+        print(f"agreement ({model}): {yes} of {n} judged 162-node cases on the paper's mode")
+    md = markdown([r for r in rows if r["model"] == FACE_VALUE])
     (out / "data" / "reproduction_table.md").write_text(md)
     print(md)
     if not o.no_pictures:
-        for path in pictures(root, rows, out / "images"):
+        in_root = [r for r in rows if (root / r["case"]).is_dir() and (r["model"], r["case"]) in fresh]
+        for path in pictures(root, in_root, out / "images"):
             print("wrote", path)
     if o.update_doc:
         doc = Path(o.update_doc)
