@@ -2,7 +2,8 @@
 """Run a set of the paper's cases until theta_bar settles, and collect the table.
 
     python examples/paper/run_set.py SET [SET ...] [--runs-root runs/paper] [--csv PATH]
-        [--chunk 100] [--t-min 200] [--t-max 1000] [--jobs 1] [--analyze-only] [--dry-run]
+        [--chunk 100] [--t-min 200] [--t-max 1000] [--jobs 1] [--set KEY=VALUE ...]
+        [--analyze-only] [--dry-run]
 
 SET is one of
     A    AR 2, kB 0.02, lambda 1, Ca in {0.08, 0.2, 0.7, 1.5}, alpha in {5, 85}   (8 runs)
@@ -217,11 +218,12 @@ def build_cases(names, cases, opts) -> list[list[Case]]:
     root = Path(opts.runs_root)
     chains = []
     for n in names:
-        base = Case(n, cases[n], root / n, opts)
+        base = Case(n, cases[n], root / n, opts, extra_set=opts.set)
         chain = [base]
         if n.startswith("U_"):
             chain.append(Case(n, cases[n], root / f"{n}_restart_Ca{RESTART_CA:g}", opts,
-                              extra_set=[f"flow.capillary_number={RESTART_CA:g}"], restart_from=root / n))
+                              extra_set=[*opts.set, f"flow.capillary_number={RESTART_CA:g}"],
+                              restart_from=root / n))
         chains.append(chain)
     return chains
 
@@ -279,6 +281,9 @@ def parse_args(argv=None):
     p.add_argument("--t-max", dest="t_max", type=float, default=1000.0,
                    help="stop a case here even if not settled (default 1000, the paper's horizon)")
     p.add_argument("--jobs", type=int, default=1, help="cases run at once (default 1; the machine has 2 cores)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a scene key for every case (repeatable), e.g. a model variant of issue 16: "
+                        "--set membrane.bending_modulus_convention=... with its own --runs-root")
     p.add_argument("--analyze-only", action="store_true", help="no runs: analyse what exists and write the table")
     p.add_argument("--dry-run", action="store_true", help="print the first command of each case and stop")
     return p.parse_args(argv)
