@@ -63,11 +63,14 @@ class CurvatureArrays(NamedTuple):
 
 class BendingWork(NamedTuple):
     """The bending term: modulus kb, load kind (1 pointwise, 2 variational, 3 balanced; see
-    :func:`membrane_force_density`), spontaneous curvature c0 (N,), the curvature arrays geo
-    and work arrays phi, lphi, beta (N,), wn, vn (N, 3)."""
+    :func:`membrane_force_density`), spontaneous curvature c0 (N,), c0_laplacian (1: the
+    Laplace-Beltrami of the pointwise load acts on 2H + c0, the exact variation for a material
+    c0; 0: on 2H alone, the shape equation of a uniform c0; see :func:`bending_forces`), the
+    curvature arrays geo and work arrays phi, lphi, beta (N,), wn, vn (N, 3)."""
     kb: float
     kind: int
     c0: np.ndarray
+    c0_laplacian: int
     geo: CurvatureArrays
     phi: np.ndarray
     lphi: np.ndarray
@@ -324,7 +327,7 @@ def bending_energy(x, tri, bend):
     """kb/2 sum_i A_i (2H_i + c0_i)^2 (mixed areas A_i): the energy bending_forces returns,
     by the same arithmetic, without the forces (for diagnostics; bend: :class:`BendingWork`,
     its curvature arrays overwritten)."""
-    kb, kind, c0, geo, phi, lphi, wn, vn, beta = bend          # BendingWork
+    kb, kind, c0, c0_laplacian, geo, phi, lphi, wn, vn, beta = bend   # BendingWork
     cot, amix, lap, nrm, nlen, deficit, twoH, gauss = geo      # CurvatureArrays
     curvatures(x, tri, geo)
     energy = 0.0
@@ -354,17 +357,25 @@ def bending_forces(x, tri, bend, weight, force):
     (bend: :class:`BendingWork`; its curvature arrays, phi and lphi overwritten).
 
     phi = 2H + c0; nodal force = weight_i f_i with the pointwise load (see bending.py)
-    f_i = -kb [Delta_s phi + phi (2H^2 - 2K - c0 H)] n_i; ``weight`` is the lumped P1
+    f_i = -kb [Delta_s psi + phi (2H^2 - 2K - c0 H)] n_i with psi = phi (c0_laplacian = 1,
+    the exact first variation for a material c0) or psi = 2H (c0_laplacian = 0: the shape
+    equation of a uniform c0, whose Delta_s c0 term is dropped); ``weight`` is the lumped P1
     area, so that force / lumped area is the Meyer load itself.
-    Energy = kb/2 sum_i A_i phi_i^2 with the mixed areas A_i.
+    Energy = kb/2 sum_i A_i phi_i^2 with the mixed areas A_i (either way).
     """
-    kb, kind, c0, geo, phi, lphi, wn, vn, beta = bend          # BendingWork
+    kb, kind, c0, c0_laplacian, geo, phi, lphi, wn, vn, beta = bend   # BendingWork
     cot, amix, lap, nrm, nlen, deficit, twoH, gauss = geo      # CurvatureArrays
     curvatures(x, tri, geo)
     n = x.shape[0]
-    for i in range(n):
-        phi[i] = twoH[i] + c0[i]
-        lphi[i] = 0.0
+    # phi holds psi, the argument of the Laplace-Beltrami, while lphi is accumulated
+    if c0_laplacian == 1:
+        for i in range(n):
+            phi[i] = twoH[i] + c0[i]
+            lphi[i] = 0.0
+    else:
+        for i in range(n):
+            phi[i] = twoH[i]
+            lphi[i] = 0.0
     for t in range(tri.shape[0]):
         for k in range(3):
             j = tri[t, (k + 1) % 3]
@@ -376,11 +387,13 @@ def bending_forces(x, tri, bend, weight, force):
     for i in range(n):
         h = 0.5 * twoH[i]
         a = amix[i]
-        s = -kb * weight[i] * (lphi[i] / a + phi[i] * (2.0 * h * h - 2.0 * gauss[i] - c0[i] * h))
+        p = twoH[i] + c0[i]
+        phi[i] = p
+        s = -kb * weight[i] * (lphi[i] / a + p * (2.0 * h * h - 2.0 * gauss[i] - c0[i] * h))
         force[i, 0] += s * nrm[i, 0]
         force[i, 1] += s * nrm[i, 1]
         force[i, 2] += s * nrm[i, 2]
-        energy += 0.5 * kb * a * phi[i] * phi[i]
+        energy += 0.5 * kb * a * p * p
     return energy
 
 
@@ -398,7 +411,7 @@ def bending_gradient_forces(x, tri, bend, force):
     (cotangents, edge vectors, the cross product c_t), differentiated here by hand.
     Work arrays: wn (N, 3) = w_i n_i, vn (N, 3) = w_i v_i, beta (N,).
     """
-    kb, kind, c0, geo, phi, lphi, wn, vn, beta = bend          # BendingWork
+    kb, kind, c0, c0_laplacian, geo, phi, lphi, wn, vn, beta = bend   # BendingWork
     cot, amix, lap, nrm, nlen, deficit, twoH, gauss = geo      # CurvatureArrays
     curvatures(x, tri, geo)
     n = x.shape[0]

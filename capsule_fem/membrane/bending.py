@@ -30,6 +30,28 @@ Checks: a sphere R with c0 = 0 is force-free; with c0 = 1, R = 1, f_b = +K_B n
 field, the Laplace-Beltrami acts on (2H + c0), so the rest shape with c0 = -2 H_rest
 is force-free (docs/theory.md "Units and conventions").
 
+Variant (``spontaneous_curvature_laplacian="dropped"``): the shape equation derived for a
+UNIFORM c0, used by many codes also when c0 varies over the surface,
+
+  f_b = -K_B [Delta_s (2H) + (2H + c0)(2H^2 - 2K - c0 H)] n
+      = (the exact load above) + K_B (Delta_s c0) n.
+
+It is not the variation of E_b when c0 varies (the two agree when c0 is uniform), and
+the rest shape with c0 = -2 H_rest then carries the bending prestress
+-K_B Delta_s(2H_rest) n = +K_B (Delta_s c0) n.
+
+Where c0 comes from (``spontaneous_curvature``): a number; ``"rest"``, c0_i = -2 H_i of
+the DISCRETE rest mesh (same operator: the rest mesh is exactly force-free); or, for a
+spheroid rest shape, ``"rest-analytic"``, c0 = -2 H of the EXACT spheroid at each rest node
+(:func:`spheroid_spontaneous_curvature`): for the ellipsoid sum_k x_k^2 / a_k^2 = 1,
+
+  c0 = -2H = (a_1^2 + a_2^2 + a_3^2 - |x|^2) / (a_1^2 a_2^2 a_3^2 h^3),
+  h^2 = sum_k x_k^2 / a_k^4,
+
+(2/R on a sphere of radius R; at the pole of the prolate spheroid x^2/a1^2 + (y^2+z^2)/a2^2
+= 1 it is 2 a1/a2^2, on its equator 1/a2 + a2/a1^2).  The rest mesh is then force-free only
+to the discretisation error of the Meyer 2H.
+
 Discretisation (Meyer, Desbrun, Schroeder & Barr 2003)
 ------------------------------------------------------
 Cotangent Laplace-Beltrami ``(Delta_s u)_i = (1/2A_i) sum_j (cot a_ij + cot b_ij)(u_j - u_i)``
@@ -58,7 +80,7 @@ from . import _kernels as _k
 from .fem import stiffness_matrix
 
 __all__ = ["Curvatures", "discrete_curvatures", "Helfrich", "reference_bending",
-           "reference_curvatures"]
+           "reference_curvatures", "spheroid_spontaneous_curvature", "C0_LAPLACIAN"]
 
 
 class Curvatures:
@@ -93,6 +115,8 @@ def discrete_curvatures(points, triangles) -> Curvatures:
 
 
 BENDING_FORCES = {"pointwise": 1, "variational": 2, "balanced": 3}
+# spontaneous_curvature_laplacian: the kernels' c0_laplacian flag (_kernels.BendingWork)
+C0_LAPLACIAN = {"kept": 1, "dropped": 0}
 
 
 class Helfrich:
@@ -118,13 +142,28 @@ class Helfrich:
     (theta_bar -> 90) with "pointwise" but rolls (theta_bar 1.3 deg at t = 300, the
     paper's result) with "balanced" and with "variational", which agree with each other
     to 0.1 deg (docs/reports/reproduction.md).
+
+    ``spontaneous_curvature_laplacian``: ``"kept"`` (default): the pointwise load's
+    Laplace-Beltrami acts on 2H + c0, the exact first variation of E_b for a material c0;
+    ``"dropped"``: on 2H alone, the shape equation derived for a uniform c0 (the
+    K_B Delta_s c0 n term dropped; module docstring).  The two agree when c0 is uniform.
+    Only for the "balanced" and "pointwise" loads: "variational" is the exact gradient of
+    E_h and has no such term, so "dropped" with it is a ValueError.
     """
 
     def __init__(self, reference_points, triangles, bending_modulus, spontaneous_curvature="rest",
-                 force="balanced"):
+                 force="balanced", spontaneous_curvature_laplacian="kept"):
         if force not in BENDING_FORCES:
             raise ValueError(f"bending force must be one of {sorted(BENDING_FORCES)}, got {force!r}")
+        if spontaneous_curvature_laplacian not in C0_LAPLACIAN:
+            raise ValueError(f"spontaneous_curvature_laplacian must be 'kept' or 'dropped', "
+                             f"got {spontaneous_curvature_laplacian!r}")
+        if spontaneous_curvature_laplacian == "dropped" and force == "variational":
+            raise ValueError("spontaneous_curvature_laplacian 'dropped' needs the 'balanced' or "
+                             "'pointwise' bending force ('variational' is the exact gradient of "
+                             "the discrete energy)")
         self.kind = BENDING_FORCES[force]
+        self.c0_laplacian = C0_LAPLACIAN[spontaneous_curvature_laplacian]
         self.triangles = np.ascontiguousarray(triangles, np.int64)
         self.bending_modulus = float(bending_modulus)
         n = reference_points.shape[0]
@@ -135,12 +174,14 @@ class Helfrich:
         self.wn = np.empty((n, 3))
         self.vn = np.empty((n, 3))
         self.beta = np.empty(n)
-        self._ws = tuple(_k.BendingWork(self.bending_modulus, self.kind, self.c0, self.work.arrays,
+        self._ws = tuple(_k.BendingWork(self.bending_modulus, self.kind, self.c0,
+                                        self.c0_laplacian, self.work.arrays,
                                         self.phi, self.lphi, self.wn, self.vn, self.beta))
 
     def workspace(self):
         """The bending argument group of the membrane kernels: a tuple in the layout of
-        ``_kernels.BendingWork`` (modulus, load kind, c0 and the work arrays above)."""
+        ``_kernels.BendingWork`` (modulus, load kind, c0, the c0_laplacian flag and the work
+        arrays above)."""
         return self._ws
 
     def energy(self, x):
@@ -167,9 +208,14 @@ class Helfrich:
 
 
 def spontaneous_curvature_field(reference_points, triangles, spontaneous_curvature):
-    """c0 at every node from a number, an (N,) array or ``"rest"``."""
+    """c0 at every node from a number, an (N,) array or ``"rest"``.  (``"rest-analytic"``
+    needs the exact rest surface, which a mesh does not know: the caller passes the array of
+    :func:`spheroid_spontaneous_curvature`, as capsule_fem.model.model.build_model does.)"""
     n = reference_points.shape[0]
     if isinstance(spontaneous_curvature, str):
+        if spontaneous_curvature == "rest-analytic":
+            raise ValueError("spontaneous_curvature 'rest-analytic' needs the exact rest surface: "
+                             "pass spheroid_spontaneous_curvature(points, semi_axes, rotation)")
         if spontaneous_curvature != "rest":
             raise ValueError(f"spontaneous_curvature must be a number, an array or 'rest', "
                              f"got {spontaneous_curvature!r}")
@@ -180,6 +226,35 @@ def spontaneous_curvature_field(reference_points, triangles, spontaneous_curvatu
     if c0.shape != (n,) or not np.isfinite(c0).all():
         raise ValueError(f"spontaneous_curvature array must be finite with shape ({n},), got {c0.shape}")
     return np.ascontiguousarray(c0)
+
+
+def spheroid_spontaneous_curvature(points, semi_axes, rotation=None):
+    """c0 = -2H (N,) of the exact ellipsoid sum_k y_k^2 / a_k^2 = 1 at ``points`` (N, 3),
+    with ``semi_axes`` (a_1, a_2, a_3) and y = R^T x the points in the ellipsoid's own frame
+    (``rotation`` R, (3, 3), maps that frame to the points' one, as reference_mesh rotates
+    the rest mesh: x = R y; None: the identity).  Outward normal, H = -1/R on a sphere:
+
+        c0 = (a_1^2 + a_2^2 + a_3^2 - |y|^2) / (a_1^2 a_2^2 a_3^2 h^3),  h^2 = sum_k y_k^2 / a_k^4
+
+    (the divergence of the unit normal grad F / |grad F| of F = sum_k y_k^2 / a_k^2, on the
+    surface).  Points off the surface by round-off give c0 to that round-off (points further
+    off than 1e-8 in sum_k y_k^2 / a_k^2 - 1 are a ValueError: the formula is that of the
+    surface); a sphere with all a_k equal gives exactly 2 / a_1 (no round-off)."""
+    x = np.asarray(points, float)
+    a = np.asarray(semi_axes, float)
+    if x.ndim != 2 or x.shape[1] != 3 or a.shape != (3,) or not (a > 0).all():
+        raise ValueError(f"points must be (N, 3) and semi_axes three positive numbers, got "
+                         f"{x.shape} and {a.shape}")
+    y = x if rotation is None else x @ np.asarray(rotation, float)   # y_i = R^T x_i
+    off = np.abs(np.sum(y * y / (a * a), axis=1) - 1.0).max(initial=0.0)
+    if not off <= 1e-8:
+        raise ValueError(f"the points are not on the ellipsoid with semi-axes {a.tolist()} "
+                         f"(largest |sum y_k^2 / a_k^2 - 1| = {off:.3g}); c0 = -2H of the exact "
+                         f"surface needs its nodes on it")
+    if a[0] == a[1] == a[2]:
+        return np.full(x.shape[0], 2.0 / a[0])
+    h = np.sqrt(np.sum(y * y / a**4, axis=1))
+    return np.ascontiguousarray((np.sum(a * a) - np.sum(y * y, axis=1)) / (np.prod(a) ** 2 * h**3))
 
 
 # ----------------------------------------------------------------------------
@@ -226,8 +301,9 @@ def reference_curvatures(points, triangles):
     return amix, nrm, twoH, deficit / amix, deficit, L
 
 
-def reference_bending(points, triangles, bending_modulus, c0):
-    """Nodal bending forces (N, 3) and energy by the oracle path (same formulas)."""
+def reference_bending(points, triangles, bending_modulus, c0, spontaneous_curvature_laplacian="kept"):
+    """Nodal bending forces (N, 3) and energy by the oracle path (same formulas; "dropped":
+    the Laplace-Beltrami acts on 2H instead of 2H + c0)."""
     amix, nrm, twoH, gauss, _, L = reference_curvatures(points, triangles)
     x = np.asarray(points, float)
     t = np.asarray(triangles)
@@ -238,6 +314,7 @@ def reference_bending(points, triangles, bending_modulus, c0):
     c0 = np.broadcast_to(np.asarray(c0, float), twoH.shape)
     phi = twoH + c0
     h = 0.5 * twoH
-    s = -bending_modulus * lumped * (-(L @ phi) / amix + phi * (2 * h * h - 2 * gauss - c0 * h))
+    psi = phi if spontaneous_curvature_laplacian == "kept" else twoH
+    s = -bending_modulus * lumped * (-(L @ psi) / amix + phi * (2 * h * h - 2 * gauss - c0 * h))
     energy = 0.5 * bending_modulus * float(np.sum(amix * phi * phi))
     return s[:, None] * nrm, energy

@@ -40,15 +40,21 @@ class Membrane:
     law : :class:`~capsule_fem.membrane.laws.MembraneLaw` (Skalak, NeoHookean, Tension).
     bending_modulus : K_B / (a^2 G); 0 switches bending off (no bending work at all).
     spontaneous_curvature : c0 = -2 H0; a number, an (N,) array at the material
-        points, or ``"rest"`` (c0 = -2 H of the reference mesh: force-free rest shape).
+        points, or ``"rest"`` (c0 = -2 H of the reference mesh: force-free rest shape);
+        for c0 = -2H of the exact spheroid pass the array of
+        :func:`~capsule_fem.membrane.bending.spheroid_spontaneous_curvature`.
     bending_force : ``"balanced"`` (default: the paper's Meyer/Kumar-Graham pointwise load
         with its spurious net force and torque removed), ``"pointwise"`` (the same load
         uncorrected) or ``"variational"`` (exact gradient of the discrete bending
         energy); see :class:`~capsule_fem.membrane.bending.Helfrich`.
+    spontaneous_curvature_laplacian : ``"kept"`` (default: the load's Laplace-Beltrami acts
+        on 2H + c0, the exact variation for a material c0) or ``"dropped"`` (on 2H alone:
+        the uniform-c0 shape equation); not with ``bending_force="variational"``.
     """
 
     def __init__(self, reference_mesh, law: MembraneLaw, bending_modulus: float = 0.0,
-                 spontaneous_curvature="rest", bending_force: str = "balanced"):
+                 spontaneous_curvature="rest", bending_force: str = "balanced",
+                 spontaneous_curvature_laplacian: str = "kept"):
         if not isinstance(law, MembraneLaw):
             raise TypeError(f"law must be a capsule_fem.membrane.laws law, got {type(law).__name__}")
         kb = float(bending_modulus)
@@ -74,7 +80,7 @@ class Membrane:
         self._loads = tuple(_k.Loads(self._force, self._lumped, self._density))
         if kb > 0:
             self.bending = Helfrich(self.points0, self.triangles, kb, spontaneous_curvature,
-                                    bending_force)
+                                    bending_force, spontaneous_curvature_laplacian)
             self._bending_work = self.bending.workspace()
         else:
             self.bending = None
@@ -125,7 +131,8 @@ class Membrane:
         if self.bending is not None:
             if self.bending.kind != 1:
                 raise NotImplementedError("the skfem oracle covers the pointwise bending load only")
-            fb, _ = reference_bending(x, self.triangles, self.bending_modulus, self.bending.c0)
+            fb, _ = reference_bending(x, self.triangles, self.bending_modulus, self.bending.c0,
+                                      "kept" if self.bending.c0_laplacian == 1 else "dropped")
             f += fb
         return f
 

@@ -278,6 +278,25 @@ class Model:
         return "\n".join(lines)
 
 
+def _spontaneous_curvature(scene, ref):
+    """membrane.spontaneous_curvature for the Membrane: as given, except "rest-analytic",
+    c0 = -2H of the exact rest sphere or spheroid at the nodes of the rotated rest mesh
+    ``ref`` (capsule_fem.membrane.bending.spheroid_spontaneous_curvature)."""
+    c0 = scene.membrane.spontaneous_curvature
+    if c0 != "rest-analytic":
+        return c0
+    from capsule_fem.membrane.bending import spheroid_spontaneous_curvature
+    from capsule_fem.mesh.shapes import spheroid_semi_axes
+    cap = scene.capsule
+    if cap.shape == "sphere" or (cap.shape in ("prolate", "oblate") and cap.aspect_ratio == 1.0):
+        return spheroid_spontaneous_curvature(ref.points, np.ones(3))   # 2 everywhere
+    if cap.shape not in ("prolate", "oblate"):
+        raise ValueError(f'spontaneous_curvature "rest-analytic" needs a sphere or spheroid rest '
+                         f'shape, got the mesh file {cap.shape}')
+    return spheroid_spontaneous_curvature(ref.points, spheroid_semi_axes(cap.aspect_ratio, cap.shape),
+                                          rotation_to_axis(*cap.orientation_deg))
+
+
 def build_model(scene) -> Model:
     """Build the :class:`Model` of a validated scene."""
     from capsule_fem.membrane.membrane import Membrane
@@ -289,7 +308,9 @@ def build_model(scene) -> Model:
     m = scene.membrane
     drop = m.law == "tension"
     membrane = Membrane(ref, _law(m), bending_modulus=m.bending_modulus,
-                        spontaneous_curvature=m.spontaneous_curvature, bending_force=m.bending_force)
+                        spontaneous_curvature=_spontaneous_curvature(scene, ref),
+                        bending_force=m.bending_force,
+                        spontaneous_curvature_laplacian=m.spontaneous_curvature_laplacian)
     solver = StokesSolver(ref, viscosity_ratio=scene.flow.viscosity_ratio, flow=_flow(scene.flow))
     # markers on the rest shape's symmetry axis (p) and equator; for a sphere the
     # axis is the vorticity axis z, so the equator markers show tank-treading.

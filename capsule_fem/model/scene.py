@@ -252,12 +252,17 @@ class MembraneSection(_Section):
         description="Helfrich bending modulus kB = K_B / (a^2 G) (dimensionless); 0 switches "
                     "bending off.",
         json_schema_extra={"allowed": "a finite number in [0, 1e3]"})
-    spontaneous_curvature: Union[Literal["rest"], float] = Field(
+    spontaneous_curvature: Union[Literal["rest", "rest-analytic"], float] = Field(
         "rest",
         description="Spontaneous curvature c0 = -2 H0, in units of 1/a: \"rest\" gives every "
                     "material point the curvature of the rest shape (which is then free of "
-                    "bending load); a number sets one c0 everywhere (0: a flat spontaneous shape).",
-        json_schema_extra={"allowed": '"rest" or a number in [-1e3, 1e3]'})
+                    "bending load); a number sets one c0 everywhere (0: a flat spontaneous shape). "
+                    "\"rest\" takes -2H of the discrete rest mesh; \"rest-analytic\" takes -2H "
+                    "of the exact sphere or spheroid at each rest node (2 everywhere on the unit "
+                    "sphere), so the rest mesh is free of bending load only to the discretisation "
+                    "error of the mesh curvature; it cannot be used with a mesh file shape.",
+        json_schema_extra={"allowed": '"rest-analytic" (sphere, prolate, oblate), "rest" or a '
+                                      'number in [-1e3, 1e3]'})
     # the discrete bending load of capsule_fem.membrane.bending.Helfrich; why "balanced" is
     # the default: docs/reports/reproduction.md
     bending_force: Literal["balanced", "pointwise", "variational"] = Field(
@@ -265,6 +270,30 @@ class MembraneSection(_Section):
         description="Discrete bending load: \"balanced\", the pointwise Laplace-Beltrami load "
                     "with its spurious net force and torque removed; \"pointwise\", that load as "
                     "it is; \"variational\", the exact gradient of the discrete bending energy.")
+    # capsule_fem.membrane.bending (module docstring): the two shape equations
+    spontaneous_curvature_laplacian: Literal["kept", "dropped"] = Field(
+        "kept",
+        description="The Laplacian term of the bending load -kB [Laplace-Beltrami(2H + c0) + "
+                    "(2H + c0)(2H^2 - 2K - c0 H)] n: \"kept\", the Laplace-Beltrami acts on "
+                    "2H + c0 (the exact first variation of the bending energy when c0 varies over "
+                    "the surface, a material field); \"dropped\", on 2H alone (the shape "
+                    "equation derived for a uniform c0, the term kB Laplace-Beltrami(c0) n "
+                    "dropped: with c0 = \"rest\" on a non-spherical rest shape the rest shape "
+                    "then carries a bending prestress). The same load when c0 is uniform. For "
+                    "bending_force \"balanced\" and \"pointwise\" only (\"variational\" is "
+                    "the exact gradient of the discrete energy: \"dropped\" is refused with it).",
+        json_schema_extra={"allowed": '"kept" | "dropped" (not with bending_force = "variational")'})
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        """``spontaneous_curvature_laplacian`` is left out of the dump while it is "kept" (the
+        default), so the resolved TOML of a scene that does not name it -- in scene.toml, the
+        checkpoint and diagnostics.h5 -- is the text it was before the key existed (and a
+        sweep's run identity with it)."""
+        d = handler(self)
+        if isinstance(d, dict) and self.spontaneous_curvature_laplacian == "kept":
+            d.pop("spontaneous_curvature_laplacian", None)
+        return d
 
     @field_validator("skalak_C")
     @classmethod
@@ -280,9 +309,19 @@ class MembraneSection(_Section):
     @classmethod
     def _c0(cls, v):
         if isinstance(v, float):
-            _finite(v, '"rest" or a number')
+            _finite(v, '"rest", "rest-analytic" or a number')
             if abs(v) > 1e3:
-                raise ValueError(f'must be "rest" or a number in [-1e3, 1e3], got {v:g}')
+                raise ValueError(f'must be "rest", "rest-analytic" or a number in [-1e3, 1e3], got {v:g}')
+        return v
+
+    @field_validator("spontaneous_curvature_laplacian")
+    @classmethod
+    def _c0_laplacian(cls, v: str, info: ValidationInfo) -> str:
+        force = info.data.get("bending_force", "balanced")
+        if v == "dropped" and force == "variational":
+            raise ValueError('"dropped" needs bending_force = "balanced" or "pointwise", got '
+                             'bending_force = "variational" (the exact gradient of the discrete '
+                             'energy, which has no Laplacian term to drop)')
         return v
 
 
@@ -521,6 +560,15 @@ def _check_record_counts(scene: "Scene", source: str) -> None:
                              f"output.{key} >= {t_end / most:.3g}")
 
 
+def _check_rest_analytic(scene: "Scene", source: str) -> None:
+    """membrane.spontaneous_curvature = "rest-analytic" needs an analytic rest shape."""
+    if scene.membrane.spontaneous_curvature == "rest-analytic" and scene.capsule.shape not in SHAPES:
+        raise SceneError(f'{source}: membrane.spontaneous_curvature: "rest-analytic" needs '
+                         f'capsule.shape = "sphere", "prolate" or "oblate" (the exact rest surface), '
+                         f'got the mesh file {_short(scene.capsule.shape)}; allowed with a mesh '
+                         f'file: "rest" or a number in [-1e3, 1e3]')
+
+
 def _format_errors(exc: ValidationError, source: str) -> str:
     lines = []
     for err in exc.errors():
@@ -632,6 +680,7 @@ def parse_scene(data: dict, source: str = "scene", base_dir: str | Path = ".") -
     except ValidationError as exc:
         raise SceneError(_format_errors(exc, source)) from None
     _check_record_counts(scene, source)
+    _check_rest_analytic(scene, source)
     scene._accuracy = preset
     return scene
 
@@ -700,9 +749,15 @@ def scene_differences(a: Scene, b: Scene) -> list[str]:
     da, db = scene_to_dict(a), scene_to_dict(b)
     out = []
     for sec in da:
-        for key in da[sec]:
+        # every key of the section: those left out of a dump at their default (time.tolerance,
+        # membrane.spontaneous_curvature_laplacian) are compared at that default
+        fields = _SECTIONS[sec].model_fields if sec in _SECTIONS else {}
+        keys = list(da[sec]) + [k for k in fields if k not in da[sec]]
+        for key in keys:
             if (sec, key) in RESUMABLE_CHANGES:
                 continue
-            if da[sec][key] != db.get(sec, {}).get(key):
-                out.append(f"{sec}.{key} (checkpoint: {db.get(sec, {}).get(key)!r}, now: {da[sec][key]!r})")
+            miss = fields[key].default if key in fields else None
+            va, vb = da[sec].get(key, miss), db.get(sec, {}).get(key, miss)
+            if va != vb:
+                out.append(f"{sec}.{key} (checkpoint: {vb!r}, now: {va!r})")
     return out
