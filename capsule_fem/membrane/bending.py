@@ -49,8 +49,11 @@ spheroid rest shape, ``"rest-analytic"``, c0 = -2 H of the EXACT spheroid at eac
   h^2 = sum_k x_k^2 / a_k^4,
 
 (2/R on a sphere of radius R; at the pole of the prolate spheroid x^2/a1^2 + (y^2+z^2)/a2^2
-= 1 it is 2 a1/a2^2, on its equator 1/a2 + a2/a1^2).  The rest mesh is then force-free only
-to the discretisation error of the Meyer 2H.
+= 1 it is 2 a1/a2^2, on its equator 1/a2 + a2/a1^2).  The rest mesh then carries the load
+of the error e = 2H_h + c0 of the Meyer 2H: its bending energy (K_B/2) sum A e^2 vanishes
+with refinement (order 2.7 on the AR 2 prolate), but e does not converge pointwise on the
+axis-scaled icosphere (max 0.08 at levels 3 and 4), so neither does the load, which holds
+Delta_s e (rms density 1.9, 3.3, 6.1 K_B at levels 2, 3, 4; tests/test_bending_variants.py).
 
 Discretisation (Meyer, Desbrun, Schroeder & Barr 2003)
 ------------------------------------------------------

@@ -259,8 +259,9 @@ class MembraneSection(_Section):
                     "bending load); a number sets one c0 everywhere (0: a flat spontaneous shape). "
                     "\"rest\" takes -2H of the discrete rest mesh; \"rest-analytic\" takes -2H "
                     "of the exact sphere or spheroid at each rest node (2 everywhere on the unit "
-                    "sphere), so the rest mesh is free of bending load only to the discretisation "
-                    "error of the mesh curvature; it cannot be used with a mesh file shape.",
+                    "sphere), so the rest mesh carries the load of the mesh curvature's "
+                    "discretisation error (its bending energy vanishes with refinement, its "
+                    "pointwise load does not); it cannot be used with a mesh file shape.",
         json_schema_extra={"allowed": '"rest-analytic" (sphere, prolate, oblate), "rest" or a '
                                       'number in [-1e3, 1e3]'})
     # the discrete bending load of capsule_fem.membrane.bending.Helfrich; why "balanced" is
