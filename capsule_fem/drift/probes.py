@@ -115,7 +115,7 @@ def _source_run(run_dir, scene: Scene):
         src = parse_scene(tomllib.loads((d / SCENE).read_text()), source=str(d / SCENE))
     except (OSError, ValueError, SceneError) as exc:
         raise DriftError("from_runs", f"{run_dir}: unreadable {SCENE} ({exc})") from None
-    for key in ("shape", "mesh_level", "aspect_ratio"):
+    for key in ("shape", "mesh_level", "aspect_ratio", "mesh_mapping", "mesh_axis_through"):
         a, b = getattr(src.capsule, key), getattr(scene.capsule, key)
         if a != b:
             raise DriftError("from_runs", f"{run_dir}: capsule.{key} = {a!r}, but the drift scene has "

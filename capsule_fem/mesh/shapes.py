@@ -1,16 +1,52 @@
 """The surfaces we make: subdivided icospheres and spheroids of unit equal-volume radius.
 
 Spheroids have their symmetry axis along z; conventions in :mod:`capsule_fem.mesh.surface`.
+
+Two choices shape the node distribution of a spheroid (scene keys ``capsule.mesh_mapping``
+and ``capsule.mesh_axis_through``):
+
+* which feature of the icosahedron lies on the symmetry axis z (``AXIS_FEATURES``): the
+  icosahedron below has the midpoint of one of its edges on z ("edge-midpoint", a 2-fold
+  site; from level 1 on that midpoint is a 6-valent node at (0, 0, +-1)); "vertex" turns the
+  unit icosphere so that a 5-fold vertex lies there, "face-centre" so that the centre of a
+  face (a 3-fold site) does.  The turn is the smallest rotation taking the feature to +z;
+  the antipodal feature then lies on -z (the icosahedron is centrally symmetric).
+* how the unit icosphere goes onto the spheroid (``MESH_MAPPINGS``): "scaled" multiplies
+  each coordinate by its semi-axis (the historic mesh; its largest triangles lie at the
+  equator of a prolate, near the poles of an oblate); "projected" moves each node along its
+  ray from the centre onto the spheroid (the reverse, with a wider spread: max/min triangle
+  area 4.4 against 2.4 at AR 2, level 2); "area-equalised" starts from "scaled" and moves
+  the nodes tangentially, each step re-projected onto the spheroid, to make the triangle
+  areas as equal as the topology allows (:func:`equalise_areas`; max/min 1.12 there).
+
+Every node of every variant lies on the spheroid to round-off.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from .surface import SurfaceMesh
-from .topology import edges
+from .topology import edges, shortest_edge
 from .validation import validate_mesh
 
-__all__ = ['icosphere', 'spheroid_semi_axes', 'spheroid']
+__all__ = [
+    'AXIS_FEATURES',
+    'MESH_MAPPINGS',
+    'equalise_areas',
+    'icosphere',
+    'spheroid',
+    'spheroid_semi_axes',
+]
+
+# how the unit icosphere is taken onto the spheroid; the first is the default (the historic mesh)
+MESH_MAPPINGS = ('scaled', 'projected', 'area-equalised')
+# the feature of the icosahedron on the symmetry axis z; the first is the default (the historic
+# icosahedron of _icosahedron has the midpoint of its edge (4, 5) on +z)
+AXIS_FEATURES = ('edge-midpoint', 'vertex', 'face-centre')
+# the order of the rotation symmetry about z of each (the icosahedron's 2-, 5- and 3-fold axes)
+AXIS_TURNS = {'edge-midpoint': 2, 'vertex': 5, 'face-centre': 3}
+# gradient steps of equalise_areas (with backtracking: about 80 % are taken)
+EQUALISE_ITERATIONS = 500
 
 
 # ----------------------------------------------------------------------------
@@ -46,17 +82,48 @@ def _subdivide(points, tris):
     return np.concatenate([points, mid]), new
 
 
-def icosphere(level: int, radius: float = 1.0) -> SurfaceMesh:
-    """Icosahedron subdivided ``level`` times onto the sphere of ``radius``.
+def _axis_rotation(axis_through: str):
+    """Rotation R (points @ R.T) taking the feature ``axis_through`` of the icosahedron of
+    :func:`_icosahedron` to +z; None for "edge-midpoint", already there."""
+    if axis_through not in AXIS_FEATURES:
+        raise ValueError(f"axis_through must be one of {', '.join(map(repr, AXIS_FEATURES))}, "
+                         f"got {axis_through!r}")
+    if axis_through == AXIS_FEATURES[0]:
+        return None
+    p = _icosahedron()[0]
+    # vertex 5 = (0, 1, t) and face (4, 9, 5), centre ~ (t, 0, 2t + 1): both next to +z
+    u = p[5] if axis_through == "vertex" else p[[4, 9, 5]].mean(axis=0)
+    u = u / np.linalg.norm(u)
+    z = np.array([0.0, 0.0, 1.0])
+    k = np.cross(u, z)
+    s, c = np.linalg.norm(k), float(u @ z)
+    k /= s
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + s * kx + (1.0 - c) * (kx @ kx)  # Rodrigues: R u = z
 
-    Nodes: 10 * 4**level + 2 (12, 42, 162, 642, 2562, 10242 for levels 0-5).
-    """
+
+def _unit_icosphere(level: int, axis_through: str):
     if not isinstance(level, (int, np.integer)) or level < 0 or level > 7:
         raise ValueError(f"icosphere level must be an integer in 0..7, got {level!r}")
+    rot = _axis_rotation(axis_through)
     p, f = _icosahedron()
     for _ in range(int(level)):
         p, f = _subdivide(p, f)
-    mesh = SurfaceMesh(radius * p, f, name=f"icosphere_L{level}")
+    if rot is not None:
+        p = p @ rot.T
+    return p, f
+
+
+def icosphere(level: int, radius: float = 1.0, *, axis_through: str = "edge-midpoint") -> SurfaceMesh:
+    """Icosahedron subdivided ``level`` times onto the sphere of ``radius``.
+
+    Nodes: 10 * 4**level + 2 (12, 42, 162, 642, 2562, 10242 for levels 0-5).
+    ``axis_through``: the feature of the icosahedron on the z axis (``AXIS_FEATURES``;
+    the default is the historic mesh, bit for bit).
+    """
+    p, f = _unit_icosphere(level, axis_through)
+    suffix = "" if axis_through == AXIS_FEATURES[0] else f"_{axis_through}"
+    mesh = SurfaceMesh(radius * p, f, name=f"icosphere_L{level}{suffix}")
     validate_mesh(mesh.points, mesh.triangles, mesh.name)
     return mesh
 
@@ -75,10 +142,110 @@ def spheroid_semi_axes(aspect_ratio: float, kind: str = "prolate"):
     raise ValueError(f"spheroid kind must be 'prolate' or 'oblate', got {kind!r}")
 
 
-def spheroid(aspect_ratio: float, level: int, kind: str = "prolate") -> SurfaceMesh:
-    """Icosphere of ``level`` mapped (by axis scaling) onto the equal-volume spheroid."""
+def _onto(points, axes):
+    """Each point moved along its ray from the centre onto the ellipsoid of ``axes``."""
+    return points / np.sqrt(((points / axes) ** 2).sum(axis=1))[:, None]
+
+
+def _area_energy(x, tris, axes):
+    """E = 1/2 sum_t ((A_t - mean A) / mean A)^2 and its gradient, tangential to the
+    ellipsoid of ``axes`` at the nodes (mean A held fixed: the surface is)."""
+    a, b, c = x[tris[:, 0]], x[tris[:, 1]], x[tris[:, 2]]
+    cr = np.cross(b - a, c - a)
+    twice = np.linalg.norm(cr, axis=1)
+    area = 0.5 * twice
+    mean = area.mean()
+    r = (area - mean) / mean
+    nt = cr / twice[:, None]
+    g = np.zeros_like(x)
+    for i, (j, k) in enumerate(((1, 2), (2, 0), (0, 1))):  # dA/dx_i = 1/2 n x (x_k - x_j)
+        np.add.at(g, tris[:, i], (0.5 * r / mean)[:, None] * np.cross(nt, x[tris[:, k]] - x[tris[:, j]]))
+    n = x / axes ** 2
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    g -= (g * n).sum(axis=1)[:, None] * n
+    return 0.5 * float(r @ r), g
+
+
+def _turn_permutations(x, turns, scale):
+    """For each turn k about z (by 2 pi k / turns), the node index at R_k x_i for every i;
+    None unless the node set is mapped onto itself (to 1e-9 of ``scale``)."""
+    from scipy.spatial import cKDTree
+    tree, perms = cKDTree(x), []
+    for k in range(turns):
+        a = 2.0 * np.pi * k / turns
+        rot = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+        dist, idx = tree.query(x @ rot.T)
+        if dist.max() > 1e-9 * scale or len(np.unique(idx)) != len(x):
+            return None
+        perms.append((idx, rot))
+    return perms
+
+
+def equalise_areas(points, triangles, axes, iterations: int = EQUALISE_ITERATIONS, turns: int = 1):
+    """Nodes on the ellipsoid of semi-axes ``axes`` moved to make the triangle areas equal.
+
+    Gradient descent on E = 1/2 sum_t ((A_t - mean A) / mean A)^2 with the gradient made
+    tangential at each node and each trial position taken back onto the ellipsoid along its
+    ray (:func:`_onto`), so the nodes stay on it to round-off; a step is taken only if E
+    falls (else halved; after a success it grows by 1.2), from half the shortest edge.
+    ``iterations`` trial steps, no random numbers: the result is deterministic.  The
+    connectivity is kept; returns the new (N, 3) positions.
+
+    The symmetric configurations are unstable under this descent: round-off grows by ~1e8
+    over 500 steps.  So nodes on the symmetry axis z (to 1e-12 of the size) stay where they
+    are (the feature on the axis is what ``axis_through`` chose), and with ``turns`` > 1,
+    when the nodes are ``turns``-fold symmetric about z, each trial position is averaged
+    over the turns (which keeps that symmetry to round-off, not growing).
+    """
+    axes = np.asarray(axes, float)
+    tris = np.asarray(triangles)
+    x = _onto(np.asarray(points, float), axes)
+    on_axis = np.hypot(x[:, 0], x[:, 1]) < 1e-12 * axes.max()
+    perms = _turn_permutations(x, int(turns), axes.max()) if turns > 1 else None
+
+    def symmetrise(y):
+        if perms is None:
+            return y
+        return sum(y[idx] @ rot for idx, rot in perms) / len(perms)  # R^-1 y_j, y_j = R y_i
+
+    energy, g = _area_energy(x, tris, axes)
+    g[on_axis] = 0.0
+    step = 0.5 * shortest_edge(x, tris)
+    for _ in range(int(iterations)):
+        trial = _onto(symmetrise(x - step * g), axes)
+        e, gt = _area_energy(trial, tris, axes)
+        gt[on_axis] = 0.0
+        if e < energy:
+            x, energy, g = trial, e, gt
+            step *= 1.2
+        else:
+            step *= 0.5
+    return x
+
+
+def spheroid(aspect_ratio: float, level: int, kind: str = "prolate", *, mapping: str = "scaled",
+             axis_through: str = "edge-midpoint") -> SurfaceMesh:
+    """Icosphere of ``level`` mapped onto the equal-volume spheroid (symmetry axis z).
+
+    ``mapping`` (``MESH_MAPPINGS``): "scaled", each coordinate multiplied by its semi-axis;
+    "projected", each node moved along its ray onto the spheroid; "area-equalised", the
+    scaled mesh relaxed on the spheroid to near-equal triangle areas (:func:`equalise_areas`).
+    ``axis_through`` (``AXIS_FEATURES``): the feature of the icosahedron on the axis, set by
+    turning the unit icosphere before the mapping.  The defaults give the historic mesh,
+    bit for bit.
+    """
+    if mapping not in MESH_MAPPINGS:
+        raise ValueError(f"mapping must be one of {', '.join(map(repr, MESH_MAPPINGS))}, got {mapping!r}")
     axes = spheroid_semi_axes(aspect_ratio, kind)
-    s = icosphere(level)
-    mesh = SurfaceMesh(s.points * axes, s.triangles, name=f"{kind}_AR{aspect_ratio:g}_L{level}")
+    p, f = _unit_icosphere(level, axis_through)
+    if mapping == "projected":
+        x = _onto(p, axes)
+    else:
+        x = p * axes
+        if mapping == "area-equalised":
+            x = equalise_areas(x, f, axes, turns=AXIS_TURNS[axis_through])
+    suffix = "".join(f"_{v}" for v, d in ((mapping, MESH_MAPPINGS[0]), (axis_through, AXIS_FEATURES[0]))
+                     if v != d)
+    mesh = SurfaceMesh(x, f, name=f"{kind}_AR{aspect_ratio:g}_L{level}{suffix}")
     validate_mesh(mesh.points, mesh.triangles, mesh.name)
     return mesh

@@ -48,13 +48,16 @@ def rotation_to_axis(phi_deg: float, theta_deg: float) -> np.ndarray:
 def reference_mesh(capsule) -> SurfaceMesh:
     """The rotated rest shape of a ``[capsule]`` section."""
     shape = capsule.shape
-    if shape == "sphere":
-        mesh = icosphere(capsule.mesh_level)
-    elif shape in ("prolate", "oblate"):
-        if capsule.aspect_ratio == 1.0:
-            mesh = icosphere(capsule.mesh_level)
+    # the node distribution (capsule_fem.mesh.shapes); the defaults give the historic mesh
+    mapping, axis_through = capsule.mesh_mapping, capsule.mesh_axis_through
+    if shape in ("sphere", "prolate", "oblate"):
+        if shape != "sphere" and capsule.aspect_ratio != 1.0:
+            mesh = spheroid(capsule.aspect_ratio, capsule.mesh_level, kind=shape, mapping=mapping,
+                            axis_through=axis_through)
+        elif mapping == "area-equalised":  # on a sphere the only mapping that moves nodes
+            mesh = spheroid(1.0, capsule.mesh_level, mapping=mapping, axis_through=axis_through)
         else:
-            mesh = spheroid(capsule.aspect_ratio, capsule.mesh_level, kind=shape)
+            mesh = icosphere(capsule.mesh_level, axis_through=axis_through)
     else:
         mesh = load_mesh(shape)
     phi0, theta0 = capsule.orientation_deg

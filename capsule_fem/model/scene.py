@@ -165,6 +165,25 @@ class CapsuleSection(_Section):
         description="Times the icosahedron is subdivided: 2 gives 162 nodes and 320 triangles (the "
                     "paper's mesh), 3 gives 642 nodes, 4 gives 2562; ignored for mesh files.",
         json_schema_extra={"allowed": "an integer 0..5"})
+    # the node distribution of the spheroid (capsule_fem.mesh.shapes); the defaults are the
+    # historic mesh, and are left out of the dump (_dump) so its resolved scenes keep their text
+    mesh_mapping: Literal["scaled", "projected", "area-equalised"] = Field(
+        "scaled",
+        description="How the unit icosphere is put onto the spheroid: \"scaled\", each coordinate "
+                    "times its semi-axis (the largest triangles at the equator of a prolate, near "
+                    "the poles of an oblate; max/min area 2.4 at AR 2, level 2); \"projected\", "
+                    "each node moved along its ray from the centre onto the spheroid (the reverse, "
+                    "max/min 4.4); \"area-equalised\", the scaled mesh relaxed along the spheroid "
+                    "until the triangle areas are as equal as the connectivity allows (max/min "
+                    "1.12). On a sphere only \"area-equalised\" changes the mesh; not for mesh "
+                    "files.")
+    mesh_axis_through: Literal["edge-midpoint", "vertex", "face-centre"] = Field(
+        "edge-midpoint",
+        description="Which feature of the icosahedron lies on the symmetry axis (at both poles): "
+                    "the midpoint of an edge (a 2-fold site; a 6-valent node from mesh_level 1), "
+                    "a 5-valent vertex (5-fold) or the centre of a triangle (3-fold); set by "
+                    "turning the icosphere before it is mapped. On a sphere it only turns the mesh "
+                    "(the feature then lies along orientation_deg); not for mesh files.")
     orientation_deg: list[float] = Field(
         [90.0, 5.0],
         description="Initial direction [phi0, theta0] of the long (symmetry) axis, in degrees: "
@@ -218,6 +237,29 @@ class CapsuleSection(_Section):
         if not 0 <= v <= 5:
             raise ValueError(f"must be an integer in 0..5 (2 -> 162 nodes, 3 -> 642, 4 -> 2562), got {v}")
         return v
+
+    @field_validator("mesh_mapping", "mesh_axis_through")
+    @classmethod
+    def _mesh_variant(cls, v: str, info: ValidationInfo) -> str:
+        shape = info.data.get("shape")  # absent when the shape itself failed validation
+        default = cls.model_fields[info.field_name].default
+        if shape is not None and shape not in SHAPES and v != default:
+            raise ValueError(f'applies to "sphere", "prolate" and "oblate" only: a mesh file '
+                             f'(capsule.shape) is used as it is; allowed with a mesh file: "{default}"')
+        return v
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        """``mesh_mapping`` and ``mesh_axis_through`` are left out of the dump while they
+        hold their defaults, so the resolved TOML of a scene on the historic mesh -- in
+        scene.toml, the checkpoint, diagnostics.h5 and a sweep's run identity -- is the text
+        it was before the keys existed."""
+        d = handler(self)
+        if isinstance(d, dict):
+            for key in ("mesh_mapping", "mesh_axis_through"):
+                if getattr(self, key) == type(self).model_fields[key].default:
+                    d.pop(key, None)
+        return d
 
     @field_validator("orientation_deg")
     @classmethod
