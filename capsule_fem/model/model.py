@@ -303,7 +303,7 @@ def _spontaneous_curvature(scene, ref):
 def build_model(scene) -> Model:
     """Build the :class:`Model` of a validated scene."""
     from capsule_fem.membrane.membrane import Membrane
-    from capsule_fem.stokes.solver import StokesSolver
+    from capsule_fem.stokes.single_layer_density import make_solver
 
     from .markers import marker_nodes
 
@@ -314,7 +314,8 @@ def build_model(scene) -> Model:
                         spontaneous_curvature=_spontaneous_curvature(scene, ref),
                         bending_force=m.bending_force,
                         spontaneous_curvature_laplacian=m.spontaneous_curvature_laplacian)
-    solver = StokesSolver(ref, viscosity_ratio=scene.flow.viscosity_ratio, flow=_flow(scene.flow))
+    solver = make_solver(ref, viscosity_ratio=scene.flow.viscosity_ratio, flow=_flow(scene.flow),
+                         formulation=scene.flow.formulation)
     # markers on the rest shape's symmetry axis (p) and equator; for a sphere the
     # axis is the vorticity axis z, so the equator markers show tank-treading.
     if scene.capsule.shape == "sphere" or (scene.capsule.shape in ("prolate", "oblate")

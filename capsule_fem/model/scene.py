@@ -383,6 +383,29 @@ class FlowSection(_Section):
         description="Viscosity ratio lambda of the inner to the outer fluid; 1 needs the single "
                     "layer only, any other value adds the double layer (solved by GMRES).",
         json_schema_extra={"allowed": "a finite number in (0, 1e4]"})
+    # capsule_fem.stokes.single_layer_density (module docstring); left out of the dump while
+    # "direct" (_dump), so the resolved scenes of existing runs keep their text
+    formulation: Literal["direct", "single-layer-density"] = Field(
+        "direct",
+        description="Boundary-integral equation solved when viscosity_ratio is not 1: \"direct\" "
+                    "(the default), the second-kind equation for the membrane velocity, u - kappa "
+                    "D[u] = 2 u_inf / (1 + lambda) + S[f] / (4 pi (1 + lambda)), kappa = (1 - "
+                    "lambda)/(1 + lambda); \"single-layer-density\", the paper's (Zhang & Graham "
+                    "2020, Sec. II.B): u = u_inf + S[q] with the single-layer density q of q - "
+                    "kappa D'[q] = f / (4 pi (1 + lambda)) + kappa f_inf / (4 pi), D' the adjoint "
+                    "double layer and f_inf the traction of the undisturbed flow (less accurate "
+                    "for large lambda: the O(1) density's single-layer error does not shrink "
+                    "with the O(1/lambda) deformation rate). The same single layer at lambda = 1.")
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        """``formulation`` is left out of the dump while it is "direct" (the default), so the
+        resolved TOML of a scene that does not name it -- in scene.toml, the checkpoint,
+        diagnostics.h5 and a sweep's run identity -- is the text it was before the key existed."""
+        d = handler(self)
+        if isinstance(d, dict) and self.formulation == "direct":
+            d.pop("formulation", None)
+        return d
 
     @field_validator("capillary_number", "viscosity_ratio")
     @classmethod

@@ -6,6 +6,7 @@ from capsule_fem._legacy import forwarder
 
 __getattr__, __dir__, __all__ = exports(__name__, {
     'solver': ['StokesSolver'],
+    'single_layer_density': ['SingleLayerDensitySolver'],
     'flows': ['LinearFlow', 'SimpleShear', 'PlanarExtension'],
     'quadrature': ['gauss_legendre_01'],
     'greens': ['stokeslet', 'stresslet', 'stokeslet_apply', 'stresslet_apply'],
