@@ -315,7 +315,8 @@ def build_model(scene) -> Model:
                         bending_force=m.bending_force,
                         spontaneous_curvature_laplacian=m.spontaneous_curvature_laplacian)
     solver = make_solver(ref, viscosity_ratio=scene.flow.viscosity_ratio, flow=_flow(scene.flow),
-                         formulation=scene.flow.formulation)
+                         formulation=scene.flow.formulation,
+                         single_layer_rule=scene.flow.single_layer_rule)
     # markers on the rest shape's symmetry axis (p) and equator; for a sphere the
     # axis is the vorticity axis z, so the equator markers show tank-treading.
     if scene.capsule.shape == "sphere" or (scene.capsule.shape in ("prolate", "oblate")

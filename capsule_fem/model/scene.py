@@ -383,6 +383,17 @@ class FlowSection(_Section):
         description="Viscosity ratio lambda of the inner to the outer fluid; 1 needs the single "
                     "layer only, any other value adds the double layer (solved by GMRES).",
         json_schema_extra={"allowed": "a finite number in (0, 1e4]"})
+    # the quadrature of the single layer (capsule_fem.stokes.solver, StokesSolver's
+    # single_layer_rule); the default is the historic rule, left out of the dump (_dump)
+    single_layer_rule: Literal["vertex", "strain-subtraction"] = Field(
+        "vertex",
+        description="Quadrature of the single layer: \"vertex\", the far-field vertex rule with "
+                    "the normal-load subtraction (the normal part of the load second order, the "
+                    "tangential part first order); \"strain-subtraction\", each node also "
+                    "subtracts the tangential part of its load as the traction of a linear "
+                    "strain flow, whose single layer is its double layer (reciprocal identity), "
+                    "so the tangential part converges at second order too (about 1.5-2x the "
+                    "single layer's cost).")
     # capsule_fem.stokes.single_layer_density (module docstring); left out of the dump while
     # "direct" (_dump), so the resolved scenes of existing runs keep their text
     formulation: Literal["direct", "single-layer-density"] = Field(
@@ -405,6 +416,9 @@ class FlowSection(_Section):
         d = handler(self)
         if isinstance(d, dict) and self.formulation == "direct":
             d.pop("formulation", None)
+        # single_layer_rule likewise while it is "vertex" (the default)
+        if isinstance(d, dict) and self.single_layer_rule == "vertex":
+            d.pop("single_layer_rule", None)
         return d
 
     @field_validator("capillary_number", "viscosity_ratio")

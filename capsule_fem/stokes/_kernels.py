@@ -25,6 +25,12 @@ Quadrature (the "point sum + local correction" split):
 * Normal-load subtraction (single layer): each target i integrates its own density
   f - c_i nu (nu a nodal normal field, c_i nu_i the normal part of f_i), legitimate because
   Int G . n dS = 0 at surface points; the pair loop pays 3 extra FMAs for it.
+* Strain subtraction (single_layer_rule "strain-subtraction", :func:`single_layer_strain`):
+  the target's tangential density a_i is subtracted too, as E_i . l (l = a_j / w_j, the strain
+  E_i = b m + m b with E_i . l_i = a_i), and its single layer added back as the vertex-rule
+  double layer K[E_i . x](x_i) / 2 (reciprocal identity, see :class:`StrainLoad`), in the same
+  pair loop: the whole density then vanishes at the target and its tangential part converges
+  at O(h^2) as well.
 * Near triangles of the single layer (listed per target by the caller, with the vertex
   nearest the target first): a conical-product Gauss rule on the Duffy map from that vertex,
   minus the vertex-rule value.  The double layer gets no near correction: its subtracted
@@ -504,6 +510,253 @@ def single_layer(surf, f, load, rule, near, skip, out):
         a0, a1, a2 = _self_target(i, x, tris, rule, f, nu, ci, not ring_skipped)
         b0, b1, b2 = _near_target(i, x, near, f, nu, ci, ring_skipped)
         out[i, 0] = s0 + a0 + b0; out[i, 1] = s1 + a1 + b1; out[i, 2] = s2 + a2 + b2
+
+
+# ---------------------------------------------------------------------------------------------
+# Strain subtraction (single_layer_rule "strain-subtraction"): the target's whole density is
+# subtracted, its normal part by c_i nu as above, its tangential part a_i by the traction
+# field E_i . l of the linear strain E_i = b_i m_i + m_i b_i (l = a_j / w_j the lumped normal
+# field, m_i = l_i / |l_i|, b_i = a_i / |l_i|, so E_i . l_i = a_i), whose single layer is known
+# from the Lorentz reciprocal identity for the interior flow u = E . x (stress 2 E) at a
+# surface point x_i,
+#
+#     Int G(x - x_i) . (E . n) dS = (1/2) Int (E . (x - x_i)) . T(x - x_i) . n dS = K[E . x](x_i) / 2
+#
+# (exact on any closed surface, polyhedra included: the subtracted double layer has no jump
+# term; l is a P1 stand-in for n, O(h^2) in the result).  Its right side is the vertex-rule
+# double layer, second order for this bounded
+# integrand; the remainder density f - c_i nu - E_i . l vanishes at the target, so its
+# vertex rule is second order too (error per far triangle ~ h^4 / d^2 instead of h^4 / d^3).
+# ---------------------------------------------------------------------------------------------
+class StrainLoad(NamedTuple):
+    """Work arrays of the strain subtraction, written by :func:`single_layer_strain`:
+    b (N, 3) = (f_i - c_i nu_i) / |l_i|, m (N, 3) = a_i / |a_i| (:func:`strain_load`), l (N, 3)
+    the lumped normal field a_j / w_j that carries E . n (whatever nu the normal load uses:
+    w_j l_j = a_j, so the point sum of E . l is the vertex rule of E . n_t on the flat
+    triangles; 25-35 % smaller errors than the unit field, levels 2-4), and q (3 M nq^2, 3)
+    the weighted l at the near rule's points (:func:`near_field_points`; 0 rows without near
+    triangles)."""
+    b: np.ndarray
+    m: np.ndarray
+    l: np.ndarray
+    q: np.ndarray
+
+
+@njit(cache=True)
+def strain_load(f, nu, c, w, a, b, m, l):
+    """l_j = a_j / w_j, m_i = a_i / |a_i| and b_i = (f_i - c_i nu_i) / |l_i|: the strain
+    E_i = b_i m_i + m_i b_i (symmetric, traceless up to round-off: nu_i is parallel to a_i)
+    with E_i . l_i = f_i - c_i nu_i, the tangential part of the target's density
+    (c_i = normal_load(f, nu))."""
+    for i in range(f.shape[0]):
+        an = np.sqrt(a[i, 0] * a[i, 0] + a[i, 1] * a[i, 1] + a[i, 2] * a[i, 2])
+        s = w[i] / an                      # 1 / |l_i|
+        for k in range(3):
+            l[i, k] = a[i, k] / w[i]
+            m[i, k] = a[i, k] / an
+            b[i, k] = (f[i, k] - c[i] * nu[i, k]) * s
+
+
+@njit(cache=True, fastmath=True)
+def near_field_points(x, tris, g, near, Q):
+    """Q[p] = w_p g(x_p) at the near rule's points (the rows of near.points, see
+    :func:`near_points`), g a P1 field (N, 3)."""
+    nq = near[9].shape[0]                  # NearRule.gu
+    gu, gw = near[9], near[10]
+    nq2 = nq * nq
+    if Q.shape[0] == 0:
+        return
+    B1 = np.empty(nq2); B2 = np.empty(nq2); W = np.empty(nq2)
+    for mu in range(nq):
+        for mv in range(nq):
+            k = mu * nq + mv
+            B1[k] = gu[mu] * (1.0 - gu[mv]); B2[k] = gu[mu] * gu[mv]; W[k] = gw[mu] * gw[mv] * gu[mu]
+    for t in range(tris.shape[0]):
+        for c in range(3):
+            j0 = tris[t, c]; j1 = tris[t, (c + 1) % 3]; j2 = tris[t, (c + 2) % 3]
+            e10 = x[j1, 0] - x[j0, 0]; e11 = x[j1, 1] - x[j0, 1]; e12 = x[j1, 2] - x[j0, 2]
+            e20 = x[j2, 0] - x[j0, 0]; e21 = x[j2, 1] - x[j0, 1]; e22 = x[j2, 2] - x[j0, 2]
+            c0 = e11 * e22 - e12 * e21
+            c1 = e12 * e20 - e10 * e22
+            c2 = e10 * e21 - e11 * e20
+            jac = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+            base = (3 * t + c) * nq2
+            for k in range(nq2):
+                b1 = B1[k]; b2 = B2[k]; wgt = jac * W[k]
+                for d in range(3):
+                    Q[base + k, d] = wgt * (g[j0, d] + b1 * (g[j1, d] - g[j0, d]) + b2 * (g[j2, d] - g[j0, d]))
+
+
+@njit(cache=True, inline="always")
+def _strain_density(f, nu, l, j, ci, b0, b1, b2, m0, m1, m2):
+    """f_j - c_i nu_j - E_i . l_j, E_i = b m + m b: target i's subtracted density at node j."""
+    n0 = l[j, 0]; n1 = l[j, 1]; n2 = l[j, 2]
+    mn = m0 * n0 + m1 * n1 + m2 * n2
+    bn = b0 * n0 + b1 * n1 + b2 * n2
+    return (f[j, 0] - ci * nu[j, 0] - b0 * mn - m0 * bn, f[j, 1] - ci * nu[j, 1] - b1 * mn - m1 * bn,
+            f[j, 2] - ci * nu[j, 2] - b2 * mn - m2 * bn)
+
+
+@njit(cache=True, inline="always", fastmath=True)
+def _strain_identity(r0, r1, r2, a0, a1, a2, b0, b1, b2, m0, m1, m2):
+    """The coefficient k of r in node j's vertex-rule term of K[E . x](x_i) / 2,
+    (E . r) . T(r) . a_j / 2 = k r, k = -6 (m . r)(b . r)(r . a_j) / |r|^5 (r . E . r = 2 (m . r)(b . r))."""
+    d2 = r0 * r0 + r1 * r1 + r2 * r2
+    inv = 1.0 / np.sqrt(d2)
+    return (-6.0 * (m0 * r0 + m1 * r1 + m2 * r2) * (b0 * r0 + b1 * r1 + b2 * r2)
+            * (r0 * a0 + r1 * a1 + r2 * a2) * inv / (d2 * d2))
+
+
+@njit(cache=True, inline="always", fastmath=True)
+def _point_sum_strain(x, wf, wn, a, xi0, xi1, xi2, ci, b0, b1, b2, m0, m1, m2, j0, j1):
+    """sum_{j0 <= j < j1} [G(x_j - x_i) . (w_j (f_j - c_i nu_j) - E_i . a_j) + K-term of
+    E_i . x at j / 2] (no coincident node in the range; w_j l_j = a_j)."""
+    s0 = 0.0; s1 = 0.0; s2 = 0.0
+    for j in range(j0, j1):
+        r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
+        d2 = r0 * r0 + r1 * r1 + r2 * r2
+        inv = 1.0 / np.sqrt(d2)
+        inv3 = inv / d2
+        n0 = a[j, 0]; n1 = a[j, 1]; n2 = a[j, 2]
+        mn = m0 * n0 + m1 * n1 + m2 * n2
+        bn = b0 * n0 + b1 * n1 + b2 * n2
+        g0 = wf[j, 0] - ci * wn[j, 0] - b0 * mn - m0 * bn
+        g1 = wf[j, 1] - ci * wn[j, 1] - b1 * mn - m1 * bn
+        g2 = wf[j, 2] - ci * wn[j, 2] - b2 * mn - m2 * bn
+        k = (-6.0 * (m0 * r0 + m1 * r1 + m2 * r2) * (b0 * r0 + b1 * r1 + b2 * r2)
+             * (r0 * n0 + r1 * n1 + r2 * n2) * inv3 / d2)
+        cc = (r0 * g0 + r1 * g1 + r2 * g2) * inv3 + k
+        s0 += g0 * inv + r0 * cc
+        s1 += g1 * inv + r1 * cc
+        s2 += g2 * inv + r2 * cc
+    return s0, s1, s2
+
+
+@njit(cache=True)
+def _self_target_strain(i, x, tris, rule, f, nu, l, ci, b0, b1, b2, m0, m1, m2, vertex_rule):
+    """_self_target for target i's strain-subtracted density (_strain_density)."""
+    ptr, ring_tri, ring_corner, gv, gw = rule     # SelfRule
+    nq = gv.shape[0]
+    s0 = 0.0; s1 = 0.0; s2 = 0.0
+    q00, q01, q02 = _strain_density(f, nu, l, i, ci, b0, b1, b2, m0, m1, m2)
+    for k in range(ptr[i], ptr[i + 1]):
+        t = ring_tri[k]
+        c = ring_corner[k]
+        i1 = tris[t, (c + 1) % 3]
+        i2 = tris[t, (c + 2) % 3]
+        e10 = x[i1, 0] - x[i, 0]; e11 = x[i1, 1] - x[i, 1]; e12 = x[i1, 2] - x[i, 2]
+        e20 = x[i2, 0] - x[i, 0]; e21 = x[i2, 1] - x[i, 1]; e22 = x[i2, 2] - x[i, 2]
+        c0 = e11 * e22 - e12 * e21
+        c1 = e12 * e20 - e10 * e22
+        c2 = e10 * e21 - e11 * e20
+        area = 0.5 * np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        q10, q11, q12 = _strain_density(f, nu, l, i1, ci, b0, b1, b2, m0, m1, m2)
+        q20, q21, q22 = _strain_density(f, nu, l, i2, ci, b0, b1, b2, m0, m1, m2)
+        a0 = 0.0; a1 = 0.0; a2 = 0.0
+        for mq in range(nq):
+            v = gv[mq]
+            d0 = (1.0 - v) * e10 + v * e20
+            d1 = (1.0 - v) * e11 + v * e21
+            d2 = (1.0 - v) * e12 + v * e22
+            p0 = q00 + (1.0 - v) * q10 + v * q20
+            p1 = q01 + (1.0 - v) * q11 + v * q21
+            p2 = q02 + (1.0 - v) * q12 + v * q22
+            g0, g1, g2 = stokeslet_dot(d0, d1, d2, p0, p1, p2)
+            a0 += gw[mq] * g0; a1 += gw[mq] * g1; a2 += gw[mq] * g2
+        if vertex_rule:
+            v10, v11, v12 = stokeslet_dot(e10, e11, e12, q10, q11, q12)
+            v20, v21, v22 = stokeslet_dot(e20, e21, e22, q20, q21, q22)
+            a0 -= (v10 + v20) / 3.0; a1 -= (v11 + v21) / 3.0; a2 -= (v12 + v22) / 3.0
+        s0 += area * a0; s1 += area * a1; s2 += area * a2
+    return s0, s1, s2
+
+
+@njit(cache=True, fastmath=True)
+def _near_target_strain(i, x, near, f, nu, l, Q, ci, b0, b1, b2, m0, m1, m2, skip_ring1):
+    """_near_target for target i's strain-subtracted density: at a rule point the weighted
+    density is P[p, 3:6] - c_i P[p, 6:9] - E_i . Q[p] (E_i linear, l P1, Q[p] = w_p l(x_p))."""
+    ptr, near_tc, near_slot, nnptr, nnode, ring1, wsub, area3, P, gu, gw = near   # NearRule
+    nq2 = gu.shape[0] * gu.shape[0]
+    s0 = 0.0; s1 = 0.0; s2 = 0.0
+    xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+    m0_ = nnptr[i]
+    for q in range(nnptr[i + 1] - m0_):
+        wsub[i, q] = 0.0
+    for k in range(ptr[i], ptr[i + 1]):
+        tc = near_tc[k]
+        base = tc * nq2
+        for p in range(base, base + nq2):
+            n0 = Q[p, 0]; n1 = Q[p, 1]; n2 = Q[p, 2]
+            mn = m0 * n0 + m1 * n1 + m2 * n2
+            bn = b0 * n0 + b1 * n1 + b2 * n2
+            v0, v1, v2 = stokeslet_dot(P[p, 0] - xi0, P[p, 1] - xi1, P[p, 2] - xi2,
+                                       P[p, 3] - ci * P[p, 6] - b0 * mn - m0 * bn,
+                                       P[p, 4] - ci * P[p, 7] - b1 * mn - m1 * bn,
+                                       P[p, 5] - ci * P[p, 8] - b2 * mn - m2 * bn)
+            s0 += v0; s1 += v1; s2 += v2
+        third = area3[tc // 3]
+        wsub[i, near_slot[k, 0]] += third
+        wsub[i, near_slot[k, 1]] += third
+        wsub[i, near_slot[k, 2]] += third
+    for q in range(nnptr[i + 1] - m0_):
+        if skip_ring1 and ring1[m0_ + q]:
+            continue
+        j = nnode[m0_ + q]
+        wq = wsub[i, q]
+        g0, g1, g2 = _strain_density(f, nu, l, j, ci, b0, b1, b2, m0, m1, m2)
+        v0, v1, v2 = stokeslet_dot(x[j, 0] - xi0, x[j, 1] - xi1, x[j, 2] - xi2, g0, g1, g2)
+        s0 -= wq * v0; s1 -= wq * v1; s2 -= wq * v2
+    return s0, s1, s2
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def single_layer_strain(surf, f, load, strain, rule, near, skip, out):
+    """Fused single layer with the strain subtraction (single_layer_rule "strain-subtraction"):
+    out_i = S[f - c_i nu - E_i . nu](x_i) + K[E_i . x](x_i) / 2, which equals S[f](x_i) on a
+    closed surface (see StrainLoad); the arguments as for :func:`single_layer`, whose
+    normal-load subtraction (load.kind 1 or 2) it extends, plus strain (:class:`StrainLoad`,
+    work arrays).  The point sum skips the same nodes as single_layer's, but the double-layer
+    term (vertex rule, no near correction) runs over every node but the target."""
+    x, tris, w, a = surf                   # Surface
+    subtract, nu, c = load                 # NormalLoad
+    bs, ms, ls, Q = strain                 # StrainLoad
+    skip_ptr, skip_node, ring_skipped = skip   # PointSkip
+    n = x.shape[0]
+    normal_field(w, a, subtract == 1, nu)
+    normal_load(f, nu, c)
+    strain_load(f, nu, c, w, a, bs, ms, ls)
+    wf = np.empty((n, 3))
+    wn = np.empty((n, 3))
+    for j in range(n):
+        for k in range(3):
+            wf[j, k] = w[j] * f[j, k]
+            wn[j, k] = w[j] * nu[j, k]
+    if near[1].shape[0] > 0:               # NearRule.tc: any near triangles
+        near_points(x, tris, f, nu, near)
+        near_field_points(x, tris, ls, near, Q)
+    for i in prange(n):
+        xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+        ci = c[i]
+        b0 = bs[i, 0]; b1 = bs[i, 1]; b2 = bs[i, 2]
+        m0 = ms[i, 0]; m1 = ms[i, 1]; m2 = ms[i, 2]
+        s0 = 0.0; s1 = 0.0; s2 = 0.0
+        start = 0
+        for e in range(skip_ptr[i], skip_ptr[i + 1]):
+            j = skip_node[e]
+            t0, t1, t2 = _point_sum_strain(x, wf, wn, a, xi0, xi1, xi2, ci, b0, b1, b2, m0, m1, m2,
+                                           start, j)
+            s0 += t0; s1 += t1; s2 += t2
+            if j != i:    # a skipped 1-ring node: its double-layer term only
+                r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
+                k = _strain_identity(r0, r1, r2, a[j, 0], a[j, 1], a[j, 2], b0, b1, b2, m0, m1, m2)
+                s0 += k * r0; s1 += k * r1; s2 += k * r2
+            start = j + 1
+        t0, t1, t2 = _point_sum_strain(x, wf, wn, a, xi0, xi1, xi2, ci, b0, b1, b2, m0, m1, m2, start, n)
+        s0 += t0; s1 += t1; s2 += t2
+        a0, a1, a2 = _self_target_strain(i, x, tris, rule, f, nu, ls, ci, b0, b1, b2, m0, m1, m2,
+                                         not ring_skipped)
+        d0, d1, d2 = _near_target_strain(i, x, near, f, nu, ls, Q, ci, b0, b1, b2, m0, m1, m2, ring_skipped)
+        out[i, 0] = s0 + a0 + d0; out[i, 1] = s1 + a1 + d1; out[i, 2] = s2 + a2 + d2
 
 
 @njit(cache=True, parallel=True, fastmath=True)

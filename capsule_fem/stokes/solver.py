@@ -37,8 +37,12 @@ c_i = f_i . nu_i / |nu_i|^2 inside the fused kernel (same N^2 pass):
 the normal part of the density then vanishes at the target, which removes the O(h) error the
 far-field vertex rule makes on the normal load (its error from triangles a few h away), and a
 uniform normal load c nu gives exactly zero velocity.  Used for lambda = 1 and in the
-lambda != 1 right-hand side.  The tangential part of a load keeps the O(h) far-field error (no
-closed-form identity for a tangential density on a general surface).
+lambda != 1 right-hand side.  The tangential part of a load keeps the O(h) far-field error
+with the default single_layer_rule "vertex"; "strain-subtraction" removes it with the
+reciprocal identity of a linear strain flow, S[E . n](x_i) = K[E . x](x_i) / 2 (exact on any
+closed surface), subtracting the tangential part a_i of the density as E_i . n with
+E_i . n_i = a_i: the whole density then vanishes at the target (tangential loads O(h^2):
+tests/test_tangential_single_layer.py; ~1.5x the single layer's cost at 162 and 642 nodes).
 
 Accuracy (icospheres, levels 2-4, tests/test_stokes.py): the single layer of normal loads
 n Y_l converges as O(h^2) (l = 1, 2, 3; was O(h) without the subtraction), Int G . n dS = 0
@@ -77,7 +81,7 @@ from capsule_fem.mesh.topology import (
 
 from . import _fmm
 from . import _kernels as bk
-from ._kernels import DeflatedOperator, NearRule, NormalLoad, PointSkip, SelfRule, Surface
+from ._kernels import DeflatedOperator, NearRule, NormalLoad, PointSkip, SelfRule, StrainLoad, Surface
 from .flows import SimpleShear
 from .gmres import gmres
 from .quadrature import gauss_legendre_01
@@ -149,13 +153,24 @@ class StokesSolver:
         (``_gmres.gmres``, same algorithm and stopping rule as the compiled one).
     fmm_eps : float
         Requested relative precision of the FMM (backend "fmm").
+    single_layer_rule : "vertex" or "strain-subtraction"
+        "vertex" (default): the rule above, whose normal-load subtraction makes the normal part
+        of a load second order while the tangential part keeps the far vertex rule's O(h)
+        error.  "strain-subtraction": each target also subtracts the tangential part a_i of
+        its density, as the traction field E_i . l of the linear strain E_i = b m + m b
+        (l = a_j / w_j, m = l_i / |l_i|, b = a_i / |l_i|), and adds back its single layer from the
+        reciprocal identity S[E . n](x_i) = K[E . x](x_i) / 2 (vertex-rule double layer,
+        same N^2 pass; see _kernels.StrainLoad): the whole density then vanishes at the
+        target and the tangential part converges at O(h^2) too
+        (tests/test_tangential_single_layer.py).  Needs the normal subtraction and the dense
+        backend.
     """
 
     def __init__(self, mesh, viscosity_ratio: float = 1.0, flow=SimpleShear(), *, near_rings: int = 1,
                  near_order: int = 2, self_order: int = 8, tol: float = 1e-8, restart: int = 40,
                  max_iterations: int = 200, dense_max_nodes: int = 400,
                  normal_subtraction: str | None = "unit", extrapolate: bool = True,
-                 backend: str = "dense", fmm_eps: float = 1e-9):
+                 backend: str = "dense", fmm_eps: float = 1e-9, single_layer_rule: str = "vertex"):
         if normal_subtraction not in ("lumped", "unit", None):
             raise ValueError(f"normal_subtraction must be 'lumped', 'unit' or None, got {normal_subtraction!r}")
         if backend not in ("dense", "fmm"):
@@ -164,6 +179,12 @@ class StokesSolver:
             _fmm.require()
             if not (np.isfinite(fmm_eps) and 0.0 < fmm_eps < 1.0):
                 raise ValueError(f"fmm_eps must be in (0, 1), got {fmm_eps!r}")
+        if single_layer_rule not in ("vertex", "strain-subtraction"):
+            raise ValueError(f"single_layer_rule must be 'vertex' or 'strain-subtraction', got {single_layer_rule!r}")
+        if single_layer_rule != "vertex" and (backend != "dense" or normal_subtraction is None):
+            raise ValueError(f"single_layer_rule {single_layer_rule!r} needs backend 'dense' and a "
+                             f"normal_subtraction (got {backend!r}, {normal_subtraction!r})")
+        self.single_layer_rule = single_layer_rule
         self.backend, self.fmm_eps = backend, float(fmm_eps)
         self.normal_subtraction = normal_subtraction
         self._subtract = {None: 0, "unit": 1, "lumped": 2}[normal_subtraction]
@@ -203,6 +224,9 @@ class StokesSolver:
         # the fused single layer's groups as plain tuples (see stokes._kernels)
         self._single_layer_groups = tuple(tuple(g) for g in (self._load, self._self_rule, self._near,
                                                              self._skip))
+        self._strain = (tuple(StrainLoad(np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)),
+                                         np.zeros((n_rule, 3))))
+                        if single_layer_rule != "vertex" else None)
         self._out = np.zeros((n, 3))
         self._mat = np.zeros((3 * n, 3 * n)) if (self.dense and lam != 1.0) else None
         self._V = np.zeros((3 * n, 6))
@@ -229,6 +253,9 @@ class StokesSolver:
         out = np.empty((self.n_points, 3))
         surf = tuple(Surface(x, self.triangles, self._w, self._a))
         load, rule, near, skip = self._single_layer_groups
+        if self._strain is not None:    # single_layer_rule "strain-subtraction"
+            bk.single_layer_strain(surf, f, load, self._strain, rule, near, skip, out)
+            return out
         bk.single_layer(surf, f, load, rule, near, skip, out)
         return out
 
