@@ -15,7 +15,8 @@ The signature cases are the paper's cases (Zhang & Graham, Phys. Rev. Fluids 5, 
     C Ca2 a85     kB 0.2,  lambda 5, Ca 2,   alpha 85   paper: rolling (0)
     C Ca1 a60     kB 0.2,  lambda 5, Ca 1,   alpha 60   paper: rolling (0)
 
-A *variant* is one change to the model or its numerics (a scene key set, or the bending
+(at lambda = 1 the two boundary-integral formulations are the same equation, so
+"single-layer-density" runs the lambda 5 cases only.)  A *variant* is one change to the model or its numerics (a scene key set, or the bending
 modulus scaled).  Every variant runs with the step dt = 0.08 Ca l_min (capped by
 0.4 Ca l_min^3 / kB), four times the paper's; the variant "today" is today's model at the
 paper's own step and "today-fast" today's model at the variants' step, so the two show what
@@ -82,6 +83,23 @@ VARIANTS = {
     "kB x8": Variant("bending modulus x 8", kb_scale=8.0),
     "c0 = 0": Variant("spontaneous curvature 0 instead of the rest shape's",
                       {"membrane.spontaneous_curvature": 0.0}),
+    "c0 gradient dropped": Variant("bending load: Laplace-Beltrami of 2H alone (the uniform-c0 shape equation "
+                                   "with the rest shape's c0; bending prestress at rest)",
+                                   {"membrane.spontaneous_curvature_laplacian": "dropped"}),
+    "c0 analytic": Variant("c0 = -2H of the exact spheroid at the rest nodes instead of the discrete mesh's",
+                           {"membrane.spontaneous_curvature": "rest-analytic"}),
+    "mesh projected": Variant("rest mesh: icosphere nodes projected radially onto the spheroid (not scaled)",
+                              {"capsule.mesh_mapping": "projected"}),
+    "mesh area-equalised": Variant("rest mesh: nodes relaxed on the spheroid to near-equal triangle areas",
+                                   {"capsule.mesh_mapping": "area-equalised"}),
+    "mesh vertex on axis": Variant("rest mesh: a 5-fold vertex on the symmetry axis (today: an edge midpoint)",
+                                   {"capsule.mesh_axis_through": "vertex"}),
+    "single-layer-density": Variant("the paper's lambda != 1 boundary-integral formulation (single-layer "
+                                    "density q, adjoint double layer) instead of the direct one",
+                                    {"flow.formulation": "single-layer-density"},
+                                    cases=("C Ca2 a85", "C Ca1 a60")),
+    "strain-subtraction": Variant("single layer with the tangential load subtracted too (second order, "
+                                  "was first)", {"flow.single_layer_rule": "strain-subtraction"}),
     "variational": Variant("bending load: exact gradient of the discrete energy",
                            {"membrane.bending_force": "variational"}),
     "no volume correction": Variant("volume-flux removal off", {"time.volume_correction": False}),
