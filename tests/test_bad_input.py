@@ -347,17 +347,21 @@ def test_bad_input_through_the_console_script(tmp_path, existing_run, case):
 
 
 # ------------------------------------------------------------------ hypothesis: scene parser
-KEYS = {"capsule": ["shape", "aspect_ratio", "mesh_level", "orientation_deg", "mesh_regularization", "x"],
-        "membrane": ["law", "skalak_C", "bending_modulus", "spontaneous_curvature", "bending_force", "y"],
-        "flow": ["kind", "capillary_number", "viscosity_ratio"],
+KEYS = {"capsule": ["shape", "aspect_ratio", "mesh_level", "mesh_mapping", "mesh_axis_through", "orientation_deg",
+                    "mesh_regularization", "x"],
+        "membrane": ["law", "skalak_C", "bending_modulus", "spontaneous_curvature", "bending_force",
+                     "spontaneous_curvature_laplacian", "y"],
+        "flow": ["kind", "capillary_number", "viscosity_ratio", "single_layer_rule", "formulation"],
         "time": ["t_end", "dt_factor", "scheme", "bending_dt_factor", "max_dt", "volume_correction",
-                 "max_volume_change", "max_area_change", "max_energy"],
+                 "max_volume_change", "max_area_change", "max_energy", "tolerance"],
         "output": ["dir", "diagnostics_every", "vtk_every", "checkpoint_every", "average_window", "log_every_s"],
         "extra": ["z"]}
 scalars = (st.none() | st.booleans() | st.integers(-10**30, 10**30) | st.floats(allow_nan=True)
            | st.text(max_size=12) | st.sampled_from(["sphere", "prolate", "oblate", "skalak", "tension",
                                                       "neo-hookean", "rest", "ab2", "rk2", "simple-shear",
-                                                      "planar-extension"]))
+                                                      "planar-extension", "rest-analytic", "dropped",
+                                                      "projected", "vertex", "strain-subtraction",
+                                                      "single-layer-density"]))
 values = st.recursive(scalars, lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=4), c,
                                                                                   max_size=2), max_leaves=6)
 sections = st.fixed_dictionaries({}, optional={
