@@ -282,10 +282,14 @@ class Model:
 
 
 def _spontaneous_curvature(scene, ref):
-    """membrane.spontaneous_curvature for the Membrane: as given, except "rest-analytic",
+    """membrane.spontaneous_curvature for the Membrane: as given (a number halved under
+    mean_curvature_convention = "sum", our H being half its kappa_H), except "rest-analytic",
     c0 = -2H of the exact rest sphere or spheroid at the nodes of the rotated rest mesh
     ``ref`` (capsule_fem.membrane.bending.spheroid_spontaneous_curvature)."""
     c0 = scene.membrane.spontaneous_curvature
+    if isinstance(c0, float):
+        # "sum": (K_B/2)(2 (k1 + k2) + c0)^2 = (4 K_B / 2)(2H + c0 / 2)^2 in our H
+        return c0 / 2.0 if scene.membrane.mean_curvature_convention == "sum" else c0
     if c0 != "rest-analytic":
         return c0
     from capsule_fem.membrane.bending import spheroid_spontaneous_curvature
@@ -310,7 +314,8 @@ def build_model(scene) -> Model:
     ref = reference_mesh(scene.capsule)
     m = scene.membrane
     drop = m.law == "tension"
-    membrane = Membrane(ref, _law(m), bending_modulus=m.bending_modulus,
+    kb = m.bending_modulus * m.bending_scale   # effective K_B of our convention (mean curvature H)
+    membrane = Membrane(ref, _law(m), bending_modulus=kb,
                         spontaneous_curvature=_spontaneous_curvature(scene, ref),
                         bending_force=m.bending_force,
                         spontaneous_curvature_laplacian=m.spontaneous_curvature_laplacian)
@@ -330,7 +335,7 @@ def build_model(scene) -> Model:
     return Model(reference=ref, membrane=membrane, solver=solver,
                  capillary_number=scene.flow.capillary_number,
                  viscosity_ratio=scene.flow.viscosity_ratio,
-                 bending_modulus=m.bending_modulus, is_drop=drop, marker_nodes=markers,
+                 bending_modulus=kb, is_drop=drop, marker_nodes=markers,
                  regularization=scene.capsule.mesh_regularization if drop else 0.0,
                  volume_correction=scene.time.volume_correction,
                  law_name=m.law, flow_name=scene.flow.kind)

@@ -327,15 +327,36 @@ class MembraneSection(_Section):
                     "the exact gradient of the discrete energy: \"dropped\" is refused with it).",
         json_schema_extra={"allowed": '"kept" | "dropped" (not with bending_force = "variational")'})
 
+    # how the paper's kappa_H is read (docs/theory.md "Helfrich bending and the discrete
+    # Laplace-Beltrami operator"; why the key exists: docs/reports/reproduction.md)
+    mean_curvature_convention: Literal["half-sum", "sum"] = Field(
+        "half-sum",
+        description="What kappa_H in the bending energy (K_B / 2) Int (2 kappa_H + c0)^2 dS "
+                    "stands for: \"half-sum\", the mean curvature (k1 + k2) / 2 (the paper's "
+                    "words at face value); \"sum\", the sum k1 + k2 (the length of Meyer et "
+                    "al.'s mean-curvature normal, Laplace-Beltrami(x) = (k1 + k2) n, taken as "
+                    "kappa_H). With \"sum\" the bending energy and load are 4 times those of "
+                    "\"half-sum\" at the same bending_modulus (and a numeric "
+                    "spontaneous_curvature is read in the same convention, i.e. halved); the "
+                    "bending time-step cap follows the effective modulus 4 kB.",
+        json_schema_extra={"allowed": '"half-sum" | "sum"'})
+
+    @property
+    def bending_scale(self) -> float:
+        """Effective over given bending modulus: 4 under the "sum" convention, else 1."""
+        return 4.0 if self.mean_curvature_convention == "sum" else 1.0
+
     @model_serializer(mode="wrap")
     def _dump(self, handler):
-        """``spontaneous_curvature_laplacian`` is left out of the dump while it is "kept" (the
-        default), so the resolved TOML of a scene that does not name it -- in scene.toml, the
-        checkpoint and diagnostics.h5 -- is the text it was before the key existed (and a
-        sweep's run identity with it)."""
+        """``spontaneous_curvature_laplacian`` and ``mean_curvature_convention`` are left out
+        of the dump while they have their defaults ("kept", "half-sum"), so the resolved TOML
+        of a scene that does not name them -- in scene.toml, the checkpoint and diagnostics.h5
+        -- is the text it was before the keys existed (and a sweep's run identity with it)."""
         d = handler(self)
         if isinstance(d, dict) and self.spontaneous_curvature_laplacian == "kept":
             d.pop("spontaneous_curvature_laplacian", None)
+        if isinstance(d, dict) and self.mean_curvature_convention == "half-sum":
+            d.pop("mean_curvature_convention", None)
         return d
 
     @field_validator("skalak_C")

@@ -68,7 +68,8 @@ COLUMNS = ["model", "case", "set", "mesh_level", "capillary_number", "alpha_deg"
 # each of these scene keys has its default (the paper's equations read at face value, with
 # today's discretisation), else the list of the keys that differ.
 MODEL_KEYS = (("membrane", "bending_force"), ("membrane", "spontaneous_curvature"),
-              ("membrane", "spontaneous_curvature_laplacian"), ("flow", "formulation"),
+              ("membrane", "spontaneous_curvature_laplacian"), ("membrane", "mean_curvature_convention"),
+              ("flow", "formulation"),
               ("flow", "single_layer_rule"), ("capsule", "mesh_mapping"), ("capsule", "mesh_axis_through"))
 FACE_VALUE = "face value"
 
