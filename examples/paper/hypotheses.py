@@ -103,6 +103,11 @@ VARIANTS = {
     "variational": Variant("bending load: exact gradient of the discrete energy",
                            {"membrane.bending_force": "variational"}),
     "no volume correction": Variant("volume-flux removal off", {"time.volume_correction": False}),
+    "642 nodes": Variant("today's model at mesh level 3 (642 nodes)", {"capsule.mesh_level": 3},
+                         cases=("A Ca0.2 a5",)),
+    "sum, 642 nodes": Variant("kappa_H read as k1 + k2 (4x kB) at mesh level 3 (642 nodes)",
+                              {"membrane.mean_curvature_convention": "sum", "capsule.mesh_level": 3},
+                              cases=("A Ca0.2 a5",)),
     "dt 0.005": Variant("step dt = 0.005 Ca l_min (a quarter of the paper's)",
                         numerics={"time.dt_factor": 0.005, "time.bending_dt_factor": 0.05}),
 }
