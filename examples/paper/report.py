@@ -42,7 +42,12 @@ HERE = Path(__file__).resolve().parent
 # saddle-node near Ca 0.9, so rolling only at 1.0.
 PAPER = {
     ("A", 0.08): {"all": ("0", "rolling")},
-    ("A", 0.2): {"all": ("between 0 and 90 (one value for all alpha)", "wobbling")},
+    # the paper's wobbling is a precession about the vorticity axis at an intermediate theta
+    # ("the capsule exhibits a wobbling behavior while precessing about the vorticity axis
+    # ...; this motion is named stable precession in [Cordasco & Bagchi 2013]", Sec. III.A);
+    # our classifier says "wobbling" only when the membrane also tank-treads
+    # (capsule_fem.post.orbits), so either label is the paper's mode here
+    ("A", 0.2): {"all": ("between 0 and 90 (one value for all alpha)", "wobbling/precessing")},
     ("A", 0.7): {"all": ("between 0 and 90, above Ca 0.2's", "oscillating-swinging")},
     ("A", 1.5): {"all": ("90", "swinging")},
     ("B", 0.2): {"all": ("90", "tumbling")},
