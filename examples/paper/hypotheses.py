@@ -205,19 +205,21 @@ def _plot(curves, names, images: Path):
     import matplotlib.pyplot as plt
     images.mkdir(parents=True, exist_ok=True)
     for cn, case in CASES.items():
-        fig, ax = plt.subplots(figsize=(7.5, 4.2))
-        for vn in names:
-            if (vn, cn) not in curves:
-                continue
+        fig, ax = plt.subplots(figsize=(8.5, 4.8))
+        colours = plt.get_cmap("tab20").colors
+        shown = [vn for vn in names if (vn, cn) in curves and vn != "today"]
+        for k, vn in enumerate(shown):
             t, tb = curves[(vn, cn)]
-            style = dict(color="k", lw=2.2) if vn == "today" else dict(lw=1.2)
-            ax.plot(t, tb, label=vn, **style)
+            ax.plot(t, tb, label=vn, color=colours[k % 20], ls=("-", "--", "-.", ":")[k % 4], lw=1.3)
+        if ("today", cn) in curves:   # on top: the reference every variant is read against
+            t, tb = curves[("today", cn)]
+            ax.plot(t, tb, label="today", color="k", lw=2.4, zorder=5)
         ax.axhline(case.paper_theta, color="0.6", ls=":", lw=1)
         ax.set(xlabel="t (1/shear rate)", ylabel="theta_bar (deg)", ylim=(-2, 92),
                title=f"{cn}: kB {case.bending_modulus}, lambda {case.viscosity_ratio:g}, "
                      f"Ca {case.capillary_number:g}, alpha {case.alpha_deg:g}; paper: {case.paper}")
         ax.title.set_fontsize(9)
-        ax.legend(fontsize=7, ncol=3, loc="best")
+        ax.legend(fontsize=7, ncol=3, loc="best", framealpha=0.85)
         fig.tight_layout()
         fig.savefig(images / f"hypotheses_{cn.replace(' ', '_')}.png", dpi=110)
         plt.close(fig)
