@@ -109,7 +109,8 @@ VARIANTS = {
                               {"membrane.mean_curvature_convention": "sum", "capsule.mesh_level": 3},
                               cases=("A Ca0.2 a5",)),
     "dt 0.005": Variant("step dt = 0.005 Ca l_min (a quarter of the paper's)",
-                        numerics={"time.dt_factor": 0.005, "time.bending_dt_factor": 0.05}),
+                        numerics={"time.dt_factor": 0.005, "time.bending_dt_factor": 0.05},
+                        cases=("B Ca0.2 a85", "C Ca1 a60")),
 }
 
 
@@ -199,6 +200,34 @@ def table(names, runs_root: Path, t_end: float, csv_path: Path, images: Path | N
     return rows
 
 
+def markdown(rows) -> str:
+    """One row per variant, one column per case: theta_bar at t = 100 and at the end (deg),
+    the orbit mode of the last window, and (after the bar) how many degrees closer to the
+    paper's theta_bar than today's the end value is."""
+    by = {}
+    for r in rows:
+        by.setdefault(r["variant"], {})[r["case"]] = r
+    head = "| variant | what was changed | " + " | ".join(
+        f"{cn} (paper: {CASES[cn].paper})" for cn in CASES) + " |"
+    out = [head, "|" + "---|" * (2 + len(CASES))]
+    for vn, cases in by.items():
+        cells = []
+        for cn in CASES:
+            r = cases.get(cn)
+            if r is None or not np.isfinite(r["theta_bar_end"]):
+                cells.append("–")
+                continue
+            c = f"{r['theta_bar_100']:.1f} → {r['theta_bar_end']:.1f}"
+            if r["t_end"] < 299.5:
+                c += f" (t {r['t_end']:.0f})"
+            c += f", {r['mode'] or 'running'}"
+            if r.get("towards_paper_deg") not in ("", None):
+                c += f" ({r['towards_paper_deg']:+.1f})"
+            cells.append(c)
+        out.append(f"| {vn} | {VARIANTS[vn].what} | " + " | ".join(cells) + " |")
+    return "\n".join(out) + "\n"
+
+
 def _plot(curves, names, images: Path):
     import matplotlib
     matplotlib.use("Agg")
@@ -256,6 +285,7 @@ def main(argv=None) -> int:
         run_sweep(sweep, workers=a.workers)
         return 0
     rows = table(names, a.runs_root, a.t_end, a.csv, a.images)
+    a.csv.with_suffix(".md").write_text(markdown(rows))
     for r in rows:
         print(f"{r['variant']:>22} | {r['case']:<12} | t {r['t_end']:6.1f} | theta_bar 100: {r['theta_bar_100']:5.1f} "
               f"200: {r['theta_bar_200']:5.1f} end: {r['theta_bar_end']:5.1f} | {r['mode']} | towards {r['towards_paper_deg']}")
