@@ -27,7 +27,8 @@ from helpers.examples import EXAMPLES, PAPER, ROOT
 SCENES = sorted(EXAMPLES.glob("*.toml"))
 PAPER_SCENES = sorted(p for p in PAPER.glob("*.toml") if not p.stem.startswith("sweep_"))
 SWEEPS = sorted(EXAMPLES.glob("sweeps/*.toml")) + sorted(PAPER.glob("sweep_*.toml"))
-SCRIPTS = [EXAMPLES / "demo.py", PAPER / "run_set.py", PAPER / "report.py", PAPER / "compare_levels.py"]
+SCRIPTS = [EXAMPLES / "demo.py", PAPER / "run_set.py", PAPER / "report.py", PAPER / "compare_levels.py",
+           PAPER / "hypotheses.py"]
 RUN_ELSEWHERE = {EXAMPLES / "tutorial.py": "test_tutorial.py"}
 
 

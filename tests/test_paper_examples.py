@@ -159,3 +159,21 @@ def test_reproduction_table_agreement_count_is_the_reports():
     rp = load_example_module(PAPER / "report.py")
     rows = rp.read_table(ROOT / "docs" / "data" / "reproduction_table.csv")
     assert rp.agreement_counts(rows)[rp.FACE_VALUE] == (17, 32)
+
+
+def test_hypotheses_plan_is_one_valid_run_per_variant_and_case(tmp_path):
+    # Bookkeeping, exact: every variant's keys are scene keys with valid values (the plan
+    # validates each run as a scene), every (variant, case) is its own run except where two
+    # variants are the same physics, and a variant's changed key reaches the run's scene.
+    hy = load_example_module(PAPER / "hypotheses.py")
+    sweep, ids = hy.plan(list(hy.VARIANTS), 300.0, tmp_path)
+    assert set(ids) == {(v, c) for v, var in hy.VARIANTS.items() for c in var.cases}
+    assert len(set(ids.values())) == len(ids)
+    r = sweep.runs[ids[("kB x4", "B Ca0.2 a85")]].scene
+    assert r["membrane"]["bending_modulus"] == 0.8 and r["time"]["dt_factor"] == 0.08
+    r = sweep.runs[ids[("single-layer-density", "C Ca2 a85")]].scene
+    assert r["flow"]["formulation"] == "single-layer-density" and r["flow"]["viscosity_ratio"] == 5.0
+    doc = tmp_path / "r.md"
+    doc.write_text(f"a\n{hy.MARKER}\nold\n<!-- end table -->\nb\n")
+    hy.update_doc(doc, "| new |\n")
+    assert doc.read_text() == f"a\n{hy.MARKER}\n| new |\n<!-- end table -->\nb\n"

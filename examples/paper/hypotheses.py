@@ -34,8 +34,8 @@ import argparse
 import csv
 import json
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -44,8 +44,7 @@ ROOT = HERE.parent.parent
 BASE_SCENE = HERE / "B_kb0.2_lam1_Ca0.2_alpha85.toml"
 
 
-@dataclass(frozen=True)
-class Case:
+class Case(NamedTuple):
     bending_modulus: float
     viscosity_ratio: float
     capillary_number: float
@@ -65,17 +64,16 @@ FAST = {"time.dt_factor": 0.08, "time.bending_dt_factor": 0.4}
 PAPER_STEP = {"time.dt_factor": 0.02, "time.bending_dt_factor": 0.2}
 
 
-@dataclass(frozen=True)
-class Variant:
-    what: str                                   # what was changed, in words
-    keys: dict = field(default_factory=dict)    # scene keys set (section.key -> value)
-    kb_scale: float = 1.0                       # the case's bending modulus times this
-    numerics: dict = field(default_factory=lambda: dict(FAST))
-    cases: tuple = tuple(CASES)                 # the cases it runs on
+class Variant(NamedTuple):
+    what: str                       # what was changed, in words
+    keys: dict = {}                 # scene keys set (section.key -> value); never mutated
+    kb_scale: float = 1.0           # the case's bending modulus times this
+    numerics: dict = FAST           # the step rule
+    cases: tuple = tuple(CASES)     # the cases it runs on
 
 
 VARIANTS = {
-    "today": Variant("today's model at the paper's step dt = 0.02 Ca l_min", numerics=dict(PAPER_STEP)),
+    "today": Variant("today's model at the paper's step dt = 0.02 Ca l_min", numerics=PAPER_STEP),
     "today-fast": Variant("today's model at dt = 0.08 Ca l_min (the step of every variant below)"),
     "kB x0.5": Variant("bending modulus x 0.5", kb_scale=0.5),
     "kB x2": Variant("bending modulus x 2", kb_scale=2.0),
@@ -228,6 +226,19 @@ def markdown(rows) -> str:
     return "\n".join(out) + "\n"
 
 
+MARKER = "<!-- table: examples/paper/hypotheses.py -->"
+
+
+def update_doc(doc: Path, table_md: str) -> None:
+    """Replace what lies between MARKER and the next ``<!-- end table -->`` in ``doc``."""
+    text = doc.read_text()
+    head, sep, rest = text.partition(MARKER + "\n")
+    if not sep:
+        raise SystemExit(f"{doc}: no line {MARKER!r}")
+    _, end, tail = rest.partition("<!-- end table -->")
+    doc.write_text(head + sep + table_md + end + tail)
+
+
 def _plot(curves, names, images: Path):
     import matplotlib
     matplotlib.use("Agg")
@@ -268,6 +279,9 @@ def main(argv=None) -> int:
         else:
             p.add_argument("--csv", type=Path, default=ROOT / "docs" / "data" / "hypotheses.csv")
             p.add_argument("--images", type=Path, default=ROOT / "docs" / "images")
+            p.add_argument("--update-doc", type=Path, default=None, metavar="MD",
+                           help="also put the table into MD between its markers "
+                                "(docs/reports/reproduction.md)")
     a = ap.parse_args(argv)
     if a.cmd == "list":
         for cn, c in CASES.items():
@@ -285,7 +299,10 @@ def main(argv=None) -> int:
         run_sweep(sweep, workers=a.workers)
         return 0
     rows = table(names, a.runs_root, a.t_end, a.csv, a.images)
-    a.csv.with_suffix(".md").write_text(markdown(rows))
+    md = markdown(rows)
+    a.csv.with_suffix(".md").write_text(md)
+    if a.update_doc:
+        update_doc(a.update_doc, md)
     for r in rows:
         print(f"{r['variant']:>22} | {r['case']:<12} | t {r['t_end']:6.1f} | theta_bar 100: {r['theta_bar_100']:5.1f} "
               f"200: {r['theta_bar_200']:5.1f} end: {r['theta_bar_end']:5.1f} | {r['mode']} | towards {r['towards_paper_deg']}")
