@@ -110,6 +110,14 @@ class Membrane:
             return out
         return self._density.copy()
 
+    def kernel_arguments(self) -> tuple:
+        """The argument groups (reference, law, bending, loads) of the fused load kernel
+        (``capsule_fem.membrane.compiled.force_density(x, *groups)``), the ones
+        :meth:`force_density` passes: for compiled loops that call the kernel themselves.  The
+        loads group holds the output arrays (force, lumped areas, density) this membrane
+        reuses."""
+        return (self._reference, self._law, self._bending_work, self._loads)
+
     def nodal_forces(self, points):
         """Nodal forces -dE/dx (N, 3) (a new array), Numba path."""
         self.force_density(points)

@@ -5,6 +5,12 @@ step, the guards; then the observers due at the new time.  With ``time.tolerance
 dt is the error controller's (capsule_fem.stepping.control), capped by the same stability
 limits, and the distance to the next observer time is split into equal steps.  A failing step saves the state
 before it as ``last_good.npz``; a failing observer saves the last recorded state.
+
+Where it applies (capsule_fem.model.fast_step: an elastic capsule, AB2, the fixed rule,
+lambda = 1 single layer), the steps between two events run in one compiled call
+(:class:`~capsule_fem.model.fast_step.CompiledLoop`) with bitwise the results of
+:meth:`Segment._step`; Python then fires the observers as before.  ``CAPSULE_FEM_LOOP=python``
+(or ``Segment.loop = "python"``) forces the Python loop.
 """
 from __future__ import annotations
 
@@ -15,6 +21,7 @@ from typing import NamedTuple
 import numpy as np
 
 from capsule_fem.mesh.surface import enclosed_volume, surface_area
+from capsule_fem.model.fast_step import CompiledLoop
 from capsule_fem.rundir.atomic import write_json_atomic
 from capsule_fem.rundir.checkpoint import save_checkpoint
 from capsule_fem.rundir.names import (
@@ -40,6 +47,10 @@ __all__ = ["Segment", "Snapshot", "OUTPUT_FLUSH_S"]
 
 # wall seconds between block writes of diagnostics rows and VTK collection listings
 OUTPUT_FLUSH_S = 2.0
+
+# the compiled loop hands back to Python (progress, Ctrl-C) after about this much wall time
+# even when no event is due
+COMPILED_CHUNK_S = 0.25
 
 
 # the error controller's part of the AB2 history (v_{n-2}, h_{n-2}), stored in the
@@ -74,7 +85,13 @@ class Segment:
     """One execution of a :class:`Run`: from its start (t = 0 or the checkpoint) to t_end.
 
     Holds the integrator, the guards, the observers and the open output files; ``state``,
-    ``t``, ``step`` and ``dt`` are mirrored on the run (``run.t`` ...) for callbacks."""
+    ``t``, ``step`` and ``dt`` are mirrored on the run (``run.t`` ...) for callbacks.
+
+    ``loop``: "auto" (the compiled loop where capsule_fem.model.fast_step supports the scene),
+    "compiled" (an error where it does not) or "python"; None (the default) reads
+    $CAPSULE_FEM_LOOP (unset: "auto")."""
+
+    loop = None
 
     def __init__(self, run):
         self.run, self.scene, self.model, self.out = run, run.scene, run.model, run.out
@@ -92,6 +109,9 @@ class Segment:
         self.limits = {}      # error control: how many steps each limit set (summary)
         self.guards = Guards(tri, self.V0, self.A0, sc.time.max_volume_change,
                              sc.time.max_area_change, sc.time.max_energy, sc.time.dt_factor)
+        # the compiled inner loop, or None for the Python one (capsule_fem.model.fast_step)
+        self.compiled = CompiledLoop.build(sc, model, self.guards, self.loop)
+        self._chunk = 16      # steps per compiled call when no event comes first (adapted)
         self._start_state()
         self._open_outputs()
 
@@ -219,6 +239,23 @@ class Segment:
         self._mirror()
         return lands
 
+    def _advance(self, t_stop: float) -> bool:
+        """Compiled steps up to the next event (or ``t_stop``, or about COMPILED_CHUNK_S of
+        wall time); True if the last one landed on the event.  A step a guard would fail is
+        repeated by :meth:`_step`, which raises as the Python loop does."""
+        t_ev = min([ob.schedule.next_time for ob in self.observers] + [self.scene.time.t_end])
+        w0 = time.perf_counter()
+        state, t, steps, h, lands, guard = self.compiled.advance(self.state, self.t, t_ev, t_stop,
+                                                                 self._chunk, self.integ)
+        if steps:
+            self.state, self.t, self.step, self.dt = state, t, self.step + steps, h
+            self._mirror()
+            per_step = (time.perf_counter() - w0) / steps
+            self._chunk = max(1, min(100_000, int(COMPILED_CHUNK_S / max(per_step, 1e-7))))
+        if guard:
+            return self._step()
+        return lands
+
     def _explain(self, exc: InstabilityError, limit: str) -> InstabilityError:
         """The error to raise: with a suggested dt_factor, or the bending factor when the
         bending cap set this step."""
@@ -249,7 +286,7 @@ class Segment:
             progress.start(self.step)
             tol_end = EVENT_TOL * max(t_end, 1.0)
             while self.t < t_end - tol_end:
-                if self._step():
+                if (self._advance(t_end - tol_end) if self.compiled is not None else self._step()):
                     try:
                         self.fire(self.t)
                     except InstabilityError:

@@ -182,6 +182,25 @@ class AB2(Integrator):
                 "stability limit", t, None,
                 "(reduce time.dt_factor, or time.bending_dt_factor where the bending cap sets dt)")
 
+    # ------------------------------------------------ compiled loops (model.fast_step)
+    def loop_state(self) -> tuple:
+        """(v_prev, dt_prev, dv_prev, streak) for a compiled loop that continues this
+        integrator: the history (None, None before the first step), the oscillation guard's
+        last velocity change (None when unknown) and its streak."""
+        return self.v_prev, self.dt_prev, self._dv_prev, self._streak
+
+    def set_loop_state(self, v_prev, dt_prev, dv_prev, streak: int, evaluations: int) -> None:
+        """Take over the state a compiled loop reached (the arrays as given, not copied) and
+        add its velocity evaluations; the loop did exactly the steps :meth:`step` would have."""
+        if self.error_control:
+            raise ValueError("the compiled loop covers the fixed rule only (no error control)")
+        self.v_prev = v_prev
+        self.dt_prev = None if dt_prev is None else float(dt_prev)
+        self._dv_prev = dv_prev
+        self._streak = int(streak)
+        self._pending = None
+        self.evaluations += int(evaluations)
+
     def history(self) -> dict:
         if self.v_prev is None:
             return {}

@@ -320,6 +320,22 @@ class StokesSolver:
         rhs = (2.0 / (1.0 + lam)) * uinf + s / (4.0 * np.pi * (1.0 + lam))
         return self._solve_second_kind(x, rhs)
 
+    def compiled_single_layer(self):
+        """The kernel groups of the lambda = 1 velocity for a compiled loop calling the kernels
+        of ``capsule_fem.stokes.compiled`` itself: (triangles, w, a, (load, rule, near, skip),
+        L, scale) with w, a this solver's nodal geometry work arrays, L the flow's velocity
+        gradient and scale = 1 / (8 pi); None where :meth:`velocity` is not that single-layer
+        sum (lambda != 1, the fmm backend, a subclass such as another formulation, or another
+        single-layer rule)."""
+        if (type(self) is not StokesSolver or self.viscosity_ratio != 1.0 or self.backend != "dense"
+                or self.single_layer_rule != "vertex"):
+            return None
+        from .flows import LinearFlow
+        if not isinstance(self.flow, LinearFlow) or type(self.flow).velocity is not LinearFlow.velocity:
+            return None     # a flow whose velocity is not the steady L . x
+        return (self.triangles, self._w, self._a, self._single_layer_groups,
+                np.ascontiguousarray(self.flow.gradient(), dtype=np.float64), 1.0 / (8.0 * np.pi))
+
     # ------------------------------------------------------------------ warm start
     @property
     def warm_start(self):

@@ -1,0 +1,124 @@
+"""The compiled inner loop: fixed-rule AB2 steps of an elastic capsule at lambda = 1, from t
+to the next observer / checkpoint / progress event, in one Numba call.
+
+What runs compiled (`capsule_fem.model._step_kernels.advance_ab2`), per step, exactly as the
+Python loop (capsule_fem.run.loop.Segment._step) does it: the time-step rule
+(``time_step``: dt_factor Ca l_min, the bending cap, max_dt) from the shortest edge, landing
+on the event time (``land_on_event``), the membrane loads / Ca (the fused membrane kernel),
+the single-layer Stokes velocity (the fused single-layer kernel), the volume-flux removal
+when on, the AB2 update with its variable-step coefficients (Heun's first step when there is
+no history), the oscillation guard and the per-step guards of Guards.check (non-finite,
+degenerate, flipped and folded triangles, volume and area bounds).  Observers (and with them
+the energy guard), checkpoints and progress stay in Python, at the event times, as today.
+
+Where it applies (:func:`unsupported`; anything else runs today's Python loop): an elastic
+capsule (law skalak or neo-hookean, not a drop); ``time.scheme = "ab2"``; the fixed rule
+(``time.tolerance = 0``); lambda = 1 with the default direct formulation, the dense backend
+and the "vertex" single-layer rule (:meth:`StokesSolver.compiled_single_layer` not None).
+``CAPSULE_FEM_LOOP=python`` in the environment forces the Python loop everywhere
+(``compiled`` makes an unsupported scene an error instead of a fallback; ``auto``, the default,
+picks the compiled loop where it applies).
+
+The results are bitwise those of the Python loop: the loop calls the same kernels and writes
+the few numpy expressions between them (x + dt (b0 v + b1 v_prev), s / (8 pi) + u_inf, ...)
+element by element in numpy's order (tests/test_compiled_step.py compares the two).  A guard
+that trips stops the compiled loop before that step; the caller repeats the step in Python,
+which raises the error with today's message and last_good.npz.
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from capsule_fem.mesh.topology import edges
+
+__all__ = ["LOOP_ENV", "CompiledLoop", "loop_choice", "unsupported"]
+
+LOOP_ENV = "CAPSULE_FEM_LOOP"
+_CHOICES = ("auto", "compiled", "python")
+
+
+def loop_choice(choice: str | None = None) -> str:
+    """"auto" (default), "compiled" or "python": ``choice`` if given, else $CAPSULE_FEM_LOOP."""
+    c = (os.environ.get(LOOP_ENV, "auto") if choice is None else choice).strip().lower() or "auto"
+    if c not in _CHOICES:
+        raise ValueError(f"{LOOP_ENV} must be one of {_CHOICES}, got {c!r}")
+    return c
+
+
+def unsupported(scene, model) -> str | None:
+    """Why the compiled loop does not apply to this scene and model (None: it does)."""
+    if model.is_drop:
+        return "a drop (membrane.law = \"tension\")"
+    if scene.time.scheme != "ab2":
+        return f'time.scheme = "{scene.time.scheme}" (the compiled loop is AB2)'
+    if float(scene.time.tolerance) > 0.0:
+        return "error-controlled stepping (time.tolerance > 0)"
+    if model.solver.compiled_single_layer() is None:
+        return ("a Stokes solver other than the lambda = 1 single layer (lambda != 1, another "
+                "formulation or single-layer rule)")
+    return None
+
+
+class CompiledLoop:
+    """The compiled loop of one Segment: the kernel argument groups and work arrays, built
+    once.  :meth:`advance` runs it from the segment's state to the next event."""
+
+    def __init__(self, scene, model, guards):
+        sc = scene.time
+        n = model.n_nodes
+        tri = np.ascontiguousarray(model.triangles, dtype=np.int64)
+        self.n = n
+        self.rule = (float(model.capillary_number), float(sc.dt_factor), float(model.bending_modulus),
+                     float(sc.bending_dt_factor), float(sc.max_dt), bool(model.volume_correction))
+        from capsule_fem.stepping.compiled import OSCILLATION_RATIO, OSCILLATION_STEPS
+        m = tri.shape[0]
+        self._n_old, self._n_new = np.empty((m, 3)), np.empty((m, 3))
+        self._guard_head = (tri, np.ascontiguousarray(edges(tri), dtype=np.int64),
+                            float(guards.reference_volume), float(guards.reference_area),
+                            float(guards.max_volume_change), float(guards.max_area_change),
+                            float(OSCILLATION_RATIO), int(OSCILLATION_STEPS))
+        self._guard = self._guard_head + (self._n_old, self._n_new, np.empty((n, 3)),
+                                          np.zeros(4, np.int64))
+        self.membrane = model.membrane.kernel_arguments()
+        self.stokes = model.solver.compiled_single_layer()
+        self.work = tuple(np.zeros((n, 3)) for _ in range(9))
+        from . import (
+            _step_kernels,  # the membrane and Stokes kernels, on first use only
+        )
+        self._kernels = _step_kernels
+
+    @classmethod
+    def build(cls, scene, model, guards, choice: str | None = None):
+        """The loop for this segment, or None for today's Python loop (the rule of
+        :func:`unsupported` and :func:`loop_choice`)."""
+        c = loop_choice(choice)
+        if c == "python":
+            return None
+        why = unsupported(scene, model)
+        if why is not None:
+            if c == "compiled":
+                raise ValueError(f"{LOOP_ENV}=compiled, but the compiled loop does not cover {why}")
+            return None
+        return cls(scene, model, guards)
+
+    def advance(self, state, t, t_event, t_stop, max_steps, integrator):
+        """Steps from (``state``, ``t``) as Segment._step would take them (see
+        `capsule_fem.model._step_kernels.advance_ab2`), the integrator's history taken over
+        and handed back.  Returns (new state (a new array), t, steps, dt of the last step,
+        lands, guard): ``guard`` True when the next step would trip a guard (not taken)."""
+        v_prev, dt_prev, dv_prev, streak = integrator.loop_state()
+        n = self.n
+        x = np.array(state, dtype=np.float64, order="C")
+        vp = np.zeros((n, 3)) if v_prev is None else np.array(v_prev, dtype=np.float64, order="C")
+        have_dv = dv_prev is not None
+        dvp = np.array(dv_prev, dtype=np.float64, order="C") if have_dv else np.zeros((n, 3))
+        hist = (vp, dvp, -1.0 if dt_prev is None else float(dt_prev), have_dv, int(streak))
+        (t_new, steps, h, status, dt_new, have_dv, streak, evals,
+         lands) = self._kernels.advance_ab2(x, float(t), float(t_event), float(t_stop), int(max_steps),
+                                  self.rule, self._guard, hist, self.membrane, self.stokes, self.work)
+        if steps > 0 or v_prev is not None:
+            integrator.set_loop_state(vp if dt_new > 0.0 else None, dt_new if dt_new > 0.0 else None,
+                                      dvp if have_dv else None, streak, evals)
+        return x, float(t_new), int(steps), float(h), bool(lands), status == self._kernels.GUARD

@@ -1,0 +1,156 @@
+"""The compiled inner loop (capsule_fem.model.fast_step) against today's Python loop.
+
+Tolerance: none.  The compiled loop calls the same Numba kernels as the Python path
+(membrane force density, fused single layer, volume-flux removal, AB2 combination, guard
+scan) and writes the few numpy expressions between them element by element in numpy's
+order (capsule_fem.model._kernels.advance_ab2), so the two loops do the same floating-point
+operations on the same numbers: the states, diagnostics and checkpoints are asserted
+bitwise equal (np.array_equal), not to a round-off tolerance.  Level-1 meshes (42 nodes) and
+t_end <= 0.6, like tests/test_runner.py.
+"""
+import numpy as np
+import pytest
+
+from capsule_fem.model.fast_step import LOOP_ENV, CompiledLoop, loop_choice, unsupported
+from capsule_fem.model.model import build_model
+from capsule_fem.model.scene import parse_scene
+from capsule_fem.run.loop import Segment
+from capsule_fem.run.runner import run
+from capsule_fem.rundir.checkpoint import load_checkpoint
+from capsule_fem.rundir.diagnostics import read_diagnostics
+from capsule_fem.stepping.guards import Guards, InstabilityError
+
+SMALL = {
+    "capsule": {"shape": "prolate", "aspect_ratio": 2.0, "mesh_level": 1, "orientation_deg": [90.0, 30.0]},
+    "membrane": {"law": "skalak", "bending_modulus": 0.02},
+    "flow": {"capillary_number": 0.2, "viscosity_ratio": 1.0},
+    "time": {"t_end": 0.6, "volume_correction": True},
+    "output": {"diagnostics_every": 0.05, "vtk_every": 0.0, "checkpoint_every": 0.3},
+}
+
+
+def _scene(**over):
+    data = {k: dict(v) for k, v in SMALL.items()}
+    for dotted, v in over.items():
+        sec, key = dotted.split("__")
+        data[sec][key] = v
+    return parse_scene(data)
+
+
+def _run(sc, out, loop, monkeypatch, **kw):
+    monkeypatch.setattr(Segment, "loop", loop)
+    return run(sc, out, quiet=True, force=not kw.get("resume", False), **kw)
+
+
+def _same_run(a, b):
+    da, db = read_diagnostics(a / "diagnostics.h5"), read_diagnostics(b / "diagnostics.h5")
+    assert set(da) == set(db)
+    for key in da:
+        assert np.array_equal(da[key], db[key], equal_nan=True), key
+    ca, cb = load_checkpoint(a / "checkpoint.npz"), load_checkpoint(b / "checkpoint.npz")
+    assert np.array_equal(ca["state"], cb["state"])
+    assert (ca["t"], ca["step"], ca["dt"]) == (cb["t"], cb["step"], cb["dt"])
+    assert np.array_equal(ca["history"]["v_prev"], cb["history"]["v_prev"])
+    return da
+
+
+@pytest.mark.parametrize("over", [
+    {},                                                     # bending cap, volume correction on
+    {"time__volume_correction": False, "membrane__law": "neo-hookean"},
+    {"time__max_dt": 0.002, "membrane__bending_modulus": 0.0},   # max_dt sets dt, no bending
+], ids=["default", "neo-hookean-no-correction", "max_dt-no-bending"])
+def test_compiled_loop_equals_python_loop_bitwise(over, tmp_path, monkeypatch):
+    sc = _scene(**over)
+    sa = _run(sc, tmp_path / "compiled", "compiled", monkeypatch)
+    sb = _run(sc, tmp_path / "python", "python", monkeypatch)
+    d = _same_run(tmp_path / "compiled", tmp_path / "python")
+    assert sa["steps"] == sb["steps"]
+    assert sa["velocity_evaluations_this_segment"] == sb["velocity_evaluations_this_segment"]
+    assert sa["final"] == sb["final"]
+    # the events landed on the same times, which are the observer times themselves
+    assert np.allclose(d["t"], np.arange(13) * 0.05, rtol=0, atol=1e-12)
+
+
+def test_events_land_exactly_on_observer_times(tmp_path, monkeypatch):
+    # odd intervals: the last step before each event is shortened (or halved) to land on it
+    sc = _scene(output__diagnostics_every=0.037, output__checkpoint_every=0.11, time__t_end=0.25)
+    _run(sc, tmp_path / "c", "compiled", monkeypatch)
+    _run(sc, tmp_path / "p", "python", monkeypatch)
+    d = _same_run(tmp_path / "c", tmp_path / "p")
+    assert len(d["t"]) == 7       # 0, 0.037, ..., 0.222
+    assert np.allclose(d["t"], 0.037 * np.arange(7), rtol=0, atol=1e-12)
+    assert load_checkpoint(tmp_path / "c" / "checkpoint.npz")["t"] == 0.25    # t_end itself
+
+
+def test_resume_from_checkpoint_is_bitwise_on_the_compiled_path(tmp_path, monkeypatch):
+    sc = _scene()
+    _run(sc, tmp_path / "full", "compiled", monkeypatch)
+    _run(_scene(time__t_end=0.3), tmp_path / "resumed", "compiled", monkeypatch)
+    s = _run(sc, tmp_path / "resumed", "compiled", monkeypatch, resume=True)
+    _same_run(tmp_path / "full", tmp_path / "resumed")
+    assert s["steps"] == load_checkpoint(tmp_path / "full" / "checkpoint.npz")["step"]
+    # and the Python loop resuming the compiled loop's checkpoint continues it bit for bit
+    _run(_scene(time__t_end=0.3), tmp_path / "mixed", "compiled", monkeypatch)
+    _run(sc, tmp_path / "mixed", "python", monkeypatch, resume=True)
+    _same_run(tmp_path / "full", tmp_path / "mixed")
+
+
+def test_a_guard_stops_both_loops_alike(tmp_path, monkeypatch):
+    # the volume bound trips after some steps: the compiled loop stops before the failing
+    # step and Python repeats it, so the error, its time and last_good.npz are today's
+    sc = _scene(time__max_volume_change=2e-4, time__volume_correction=False, time__t_end=5.0)
+    errors = {}
+    for loop in ("compiled", "python"):
+        with pytest.raises(InstabilityError) as ei:
+            _run(sc, tmp_path / loop, loop, monkeypatch)
+        errors[loop] = str(ei.value)
+    assert errors["compiled"] == errors["python"] and "volume changed" in errors["python"]
+    a = load_checkpoint(tmp_path / "compiled" / "last_good.npz")
+    b = load_checkpoint(tmp_path / "python" / "last_good.npz")
+    assert np.array_equal(a["state"], b["state"]) and (a["t"], a["step"]) == (b["t"], b["step"])
+
+
+@pytest.mark.parametrize("over,why", [
+    ({"membrane__law": "tension", "membrane__bending_modulus": 0.0}, "drop"),
+    ({"time__scheme": "rk2"}, "scheme"),
+    ({"time__tolerance": 1e-3}, "error-controlled"),
+    ({"flow__viscosity_ratio": 5.0}, "Stokes solver"),
+    ({"flow__formulation": "single-layer-density"}, "Stokes solver"),
+])
+def test_fallback_rule(over, why, monkeypatch):
+    sc = _scene(**over)
+    model = build_model(sc)
+    assert why in unsupported(sc, model)
+    guards = Guards(model.triangles, 1.0, 1.0)
+    assert CompiledLoop.build(sc, model, guards, "auto") is None
+    with pytest.raises(ValueError, match="does not cover"):
+        CompiledLoop.build(sc, model, guards, "compiled")
+
+
+def test_supported_scene_and_the_opt_out(monkeypatch):
+    sc = _scene()
+    model = build_model(sc)
+    guards = Guards(model.triangles, 1.0, 1.0)
+    assert unsupported(sc, model) is None
+    monkeypatch.delenv(LOOP_ENV, raising=False)
+    assert loop_choice() == "auto"
+    assert isinstance(CompiledLoop.build(sc, model, guards), CompiledLoop)
+    monkeypatch.setenv(LOOP_ENV, "python")
+    assert CompiledLoop.build(sc, model, guards) is None
+    monkeypatch.setenv(LOOP_ENV, "bogus")
+    with pytest.raises(ValueError, match=LOOP_ENV):
+        CompiledLoop.build(sc, model, guards)
+
+
+def test_environment_opt_out_runs_the_python_loop(tmp_path, monkeypatch):
+    monkeypatch.setenv(LOOP_ENV, "python")
+    monkeypatch.setattr(Segment, "loop", None)
+    seen = []
+    orig = Segment._step
+
+    def spy(self):
+        seen.append(self.compiled)
+        return orig(self)
+    monkeypatch.setattr(Segment, "_step", spy)
+    run(_scene(time__t_end=0.05), tmp_path, quiet=True)
+    assert seen and all(c is None for c in seen)
