@@ -9,7 +9,8 @@ diagnostics.h5, run_set_log.json), and writes
 
     OUT/data/reproduction_table.csv     one row per case (ours beside the paper's)
     OUT/data/reproduction_table.md      the same as a markdown table (pasted into
-                                        docs/reports/reproduction.md)
+                                        docs/reports/reproduction.md), face-value rows
+    OUT/data/reproduction_table_models.md  one such table per other model (issue 16)
     OUT/images/repro_<SET>_Ca<Ca>.png   theta_bar(t) of every alpha of one Ca (the
                                         paper's Figs. 2, 6, 7, 8 layout)
     OUT/images/repro_C_bifurcation.png  theta_bar_eq against Ca for set C (Fig. 11a)
@@ -295,6 +296,10 @@ def main(argv=None) -> int:
     for model, (yes, n) in agreement_counts(rows).items():
         print(f"agreement ({model}): {yes} of {n} judged 162-node cases on the paper's mode")
     md = markdown([r for r in rows if r["model"] == FACE_VALUE])
+    others = sorted({r["model"] for r in rows} - {FACE_VALUE})
+    if others:   # one table per other model, for the report's model section
+        (out / "data" / "reproduction_table_models.md").write_text("".join(
+            f"Model: {m}\n\n" + markdown([r for r in rows if r["model"] == m]) + "\n" for m in others))
     (out / "data" / "reproduction_table.md").write_text(md)
     print(md)
     if not o.no_pictures:
