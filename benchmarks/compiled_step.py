@@ -10,7 +10,9 @@ Ca = 0.2, volume correction on; level 2 = 162 nodes), to ``--t-end``.  Each repe
 scene once with Segment.loop = "compiled" and once with "python" (alternating, so that a
 drift of the shared machine's speed hits both), into a temporary directory, and reads
 summary.json ``wall_per_step_s`` (the whole run's wall time over its steps: observers and
-output included, as a user sees it).  Printed: min and median over repeats of each, and the
+output included, as a user sees it) and the process CPU seconds per step of the same run
+(time.process_time: on a shared, loaded machine the wall time mostly measures the waiting,
+the CPU time what the step costs).  Printed: min and median over repeats of each, and the
 min / median of the per-pair ratio python / compiled, for each Numba thread count
 (numba.set_num_threads).  Both loops' diagnostics are compared bitwise in every pair.
 
@@ -54,16 +56,19 @@ def first_call_seconds(sets) -> float:
     return time.perf_counter() - t0
 
 
-def one_run(loop: str, sets, out: Path) -> tuple[float, int, str]:
+def one_run(loop: str, sets, out: Path) -> tuple[float, int, str, float]:
     from capsule_fem.model.scene import load_scene
     from capsule_fem.run.loop import Segment
     from capsule_fem.run.runner import run
     Segment.loop = loop
+    sc = load_scene(SCENE, sets)
+    c0 = time.process_time()
     try:
-        s = run(load_scene(SCENE, sets), out, force=True, quiet=True)
+        s = run(sc, out, force=True, quiet=True)
     finally:
         Segment.loop = None
-    return float(s["wall_per_step_s"]), int(s["steps"]), _sha(out / "diagnostics.h5")
+    cpu = (time.process_time() - c0) / max(int(s["steps"]), 1)
+    return float(s["wall_per_step_s"]), int(s["steps"]), _sha(out / "diagnostics.h5"), cpu
 
 
 def main(argv=None) -> int:
@@ -88,10 +93,13 @@ def main(argv=None) -> int:
             one_run("compiled", sets, tmp / "warm_c")
             one_run("python", sets, tmp / "warm_p")
             print(f"threads {nt}: warm-up runs {time.perf_counter() - w0:.1f} s")
-            comp, pyth, ratio = [], [], []
+            comp, pyth, ratio, cc, cp, cratio = [], [], [], [], [], []
             for _ in range(args.repeats):
-                wc, nc, hc = one_run("compiled", sets, tmp / "c")
-                wp, npy, hp = one_run("python", sets, tmp / "p")
+                wc, nc, hc, uc = one_run("compiled", sets, tmp / "c")
+                wp, npy, hp, up = one_run("python", sets, tmp / "p")
+                cc.append(uc)
+                cp.append(up)
+                cratio.append(up / uc)
                 if (nc, hc) != (npy, hp):
                     print(f"  WARNING: the loops differ (steps {nc} / {npy}, diagnostics sha "
                           f"{hc[:12]} / {hp[:12]})")
@@ -101,6 +109,9 @@ def main(argv=None) -> int:
             row = {"steps": nc, "compiled_s": [min(comp), float(np.median(comp))],
                    "python_s": [min(pyth), float(np.median(pyth))],
                    "ratio_python_over_compiled": [min(ratio), float(np.median(ratio))],
+                   "cpu_compiled_s": [min(cc), float(np.median(cc))],
+                   "cpu_python_s": [min(cp), float(np.median(cp))],
+                   "cpu_ratio_python_over_compiled": [min(cratio), float(np.median(cratio))],
                    "diagnostics_sha256": hc}
             results[nt] = row
             print(f"threads {nt}: {nc} steps; wall_per_step_s min / median: compiled "
@@ -108,6 +119,11 @@ def main(argv=None) -> int:
                   f"python {1e3 * row['python_s'][0]:.3f} / {1e3 * row['python_s'][1]:.3f} ms; "
                   f"ratio python/compiled min / median {row['ratio_python_over_compiled'][0]:.2f} / "
                   f"{row['ratio_python_over_compiled'][1]:.2f}")
+            print(f"threads {nt}: CPU s per step min / median: compiled "
+                  f"{1e3 * row['cpu_compiled_s'][0]:.3f} / {1e3 * row['cpu_compiled_s'][1]:.3f} ms, "
+                  f"python {1e3 * row['cpu_python_s'][0]:.3f} / {1e3 * row['cpu_python_s'][1]:.3f} ms; "
+                  f"ratio min / median {row['cpu_ratio_python_over_compiled'][0]:.2f} / "
+                  f"{row['cpu_ratio_python_over_compiled'][1]:.2f}")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1))
     return 0
