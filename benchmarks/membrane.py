@@ -10,7 +10,22 @@ the same run.  First-call (JIT compile or on-disk cache load) time is reported
 separately (in this process, and in a fresh process with an empty Numba cache, i.e.
 the true compile time) and excluded from the per-call numbers (best of 5 repeats).
 
-    .venv/bin/python benchmarks/membrane.py [--quick]
+Threads (issue 18 item 2): the per-call time of the membrane + bending load (Skalak C = 10,
+K_B = 0.02, balanced bending, the time loop's fused kernel) at 162 and 642 nodes, by the
+serial scatter-add kernels of record ("before", membrane/_serial_kernels.py) and by the
+parallel gather kernels ("after"), at 1 and 2 threads (numba.set_num_threads), all in the
+same run, with the after/before and 2-thread/1-thread ratios.
+
+Full step (``--step``): one process runs examples/prolate_shear.toml (AR 2, Skalak C = 10,
+K_B = 0.02, lambda = 1, Ca = 0.2) at ``--level`` (2: 162 nodes) to ``--t-end`` and prints
+``wall_per_step_s`` of its summary.json; the thread count is NUMBA_NUM_THREADS (set it:
+the run then does not choose one itself), ``--variant before`` swaps the membrane load for
+the serial kernels of record.  Paired timings of two such processes (1 vs 2 threads, before
+vs after) are what the performance report quotes.
+
+    .venv/bin/python benchmarks/membrane.py [--quick] [--threads-only]
+    NUMBA_NUM_THREADS=2 .venv/bin/python benchmarks/membrane.py --step [--variant before]
+        [--level 2] [--t-end 1.0]
 """
 from __future__ import annotations
 
@@ -78,8 +93,93 @@ def shape(level):
     return m, np.ascontiguousarray(x)
 
 
+def single_calls(fn, seconds):
+    """(min, median) seconds of single calls of fn over about ``seconds`` of wall time (the
+    min is the call least disturbed by other processes on a loaded machine)."""
+    fn()
+    ts = []
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end or len(ts) < 20:
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return min(ts), float(np.median(ts))
+
+
+def thread_table(min_time):
+    """Per-call time of the fused membrane + bending load, before/after x 1/2 threads."""
+    import numba
+    avail = numba.config.NUMBA_NUM_THREADS
+    counts = [k for k in (1, 2) if k <= avail]
+    print(f"membrane + bending load per call [us] (Skalak C = 10, K_B = 0.02 balanced; "
+          f"Numba threading layer after the first call; {avail} threads available)")
+    print("single calls over ~%.1f s each: min / median" % (10 * min_time))
+    print(f"{'nodes':>6} {'threads':>7} {'before min/med [us]':>20} {'after min/med [us]':>19} "
+          f"{'after/before (min)':>19}")
+    old = numba.get_num_threads()
+    rows = {}
+    try:
+        for level in (2, 3):
+            m, x = shape(level)
+            mem = Membrane(m, Skalak(10.0), 0.02, "rest")
+            assert np.array_equal(mem.force_density(x), mem.force_density_serial(x))  # bitwise
+            for k in counts:
+                numba.set_num_threads(k)
+                b = single_calls(lambda: mem.force_density_serial(x), 10 * min_time)
+                a = single_calls(lambda: mem.force_density(x), 10 * min_time)
+                rows[m.n_points, k] = (b, a)
+                print(f"{m.n_points:>6} {k:>7} {b[0] * 1e6:>9.1f} / {b[1] * 1e6:>8.1f} "
+                      f"{a[0] * 1e6:>8.1f} / {a[1] * 1e6:>8.1f} {a[0] / b[0]:>19.2f}")
+    finally:
+        numba.set_num_threads(old)
+    if len(counts) == 2:
+        for n in sorted({n for n, _ in rows}):
+            (b1, a1), (b2, a2) = rows[n, 1], rows[n, 2]
+            print(f"  {n} nodes (min): after 2 threads / after 1 thread = {a2[0] / a1[0]:.2f}; "
+                  f"after 2 threads / before 1 thread = {a2[0] / b1[0]:.2f}")
+    print(f"  threading layer: {numba.threading_layer()}")
+
+
+def step_run(argv):
+    """One demo-like run; prints wall_per_step_s (see the module doc)."""
+    import json
+
+    from capsule_fem.model.model import build_model
+    from capsule_fem.model.scene import load_scene
+    from capsule_fem.run.runner import Run
+
+    def opt(name, default):
+        return argv[argv.index(name) + 1] if name in argv else default
+    variant = opt("--variant", "after")
+    level = int(opt("--level", "2"))
+    t_end = float(opt("--t-end", "1.0"))
+    here = os.path.dirname(os.path.abspath(__file__))
+    scene = load_scene(os.path.join(here, "..", "examples", "prolate_shear.toml"),
+                       [f"time.t_end={t_end}", f"capsule.mesh_level={level}",
+                        "output.vtk_every=1000", "output.checkpoint_every=1000",
+                        "output.diagnostics_every=0.5"])
+    model = build_model(scene)
+    if variant == "before":
+        model.membrane.force_density = model.membrane.force_density_serial
+    elif variant != "after":
+        raise SystemExit(f"--variant before|after, got {variant!r}")
+    import numba
+    with tempfile.TemporaryDirectory() as out:
+        Run(scene, out, force=True, quiet=True, model=model).execute()
+        summary = json.loads(open(os.path.join(out, "summary.json")).read())
+    print(f"variant {variant} level {level} nodes {model.n_nodes} threads "
+          f"{numba.get_num_threads()} steps {summary.get('steps')} wall_per_step_s "
+          f"{summary['wall_per_step_s']:.6e}")
+
+
 def main(argv):
+    if "--step" in argv:
+        step_run(argv)
+        return
     quick = "--quick" in argv
+    if "--threads-only" in argv:
+        thread_table(0.05 if quick else 0.2)
+        return
     min_time = 0.05 if quick else 0.2
 
     # first call of the fused kernel: compile (or load from the on-disk cache, cache=True)
@@ -109,6 +209,8 @@ def main(argv):
         print(f"{m.n_points:>6} {'shear+bend(var)':>14} {t_nb * 1e6:>11.2f} {'-':>11} {'-':>12}")
     print()
     print("targets: shear+bending at 162 nodes < 50 us (numba); numba >= 50x faster than skfem")
+    print()
+    thread_table(min_time)
 
 
 if __name__ == "__main__":

@@ -89,19 +89,16 @@ __all__ = ["Curvatures", "discrete_curvatures", "Helfrich", "reference_bending",
 class Curvatures:
     """Meyer discrete geometry of one configuration (arrays of length N unless noted)."""
 
-    def __init__(self, n_points, n_triangles):
-        self.cot = np.empty((n_triangles, 3))
-        self.mixed_area = np.empty(n_points)
-        self.lap = np.empty((n_points, 3))     # A_i (Delta_s x)_i
-        self.normal = np.empty((n_points, 3))
-        self.normal_length = np.empty(n_points)
-        self.deficit = np.empty(n_points)      # angle deficit
-        self.twoH = np.empty(n_points)         # 2H (sphere: -2/R)
-        self.gauss = np.empty(n_points)        # K
-        # the same arrays as the kernels' argument group (a plain tuple: see _kernels)
-        self.arrays = tuple(_k.CurvatureArrays(self.cot, self.mixed_area, self.lap, self.normal,
-                                               self.normal_length, self.deficit, self.twoH,
-                                               self.gauss))
+    def __init__(self, n_points, n_triangles, triangles):
+        # the kernels' argument group (a plain tuple: see _kernels), with the node rings of
+        # ``triangles`` and the per-triangle scratch of the gather
+        self.arrays = tuple(_k.CurvatureArrays.build(triangles, n_points))
+        if self.arrays[0].shape[0] != n_triangles:
+            raise ValueError(f"{n_triangles} triangles announced, {self.arrays[0].shape[0]} given")
+        (self.cot, self.mixed_area, self.lap, self.normal, self.normal_length, self.deficit,
+         self.twoH, self.gauss) = self.arrays[:8]
+        # cot (M, 3); lap = A_i (Delta_s x)_i; deficit = angle deficit; twoH = 2H (sphere:
+        # -2/R); gauss = K
 
     @property
     def mean(self):
@@ -112,7 +109,7 @@ def discrete_curvatures(points, triangles) -> Curvatures:
     """Mixed areas, vertex normals, 2H, K and angle deficits (Numba kernel)."""
     x = np.ascontiguousarray(points, float)
     t = np.ascontiguousarray(triangles, np.int64)
-    c = Curvatures(x.shape[0], t.shape[0])
+    c = Curvatures(x.shape[0], t.shape[0], t)
     _k.curvatures(x, t, c.arrays)
     return c
 
@@ -171,7 +168,7 @@ class Helfrich:
         self.bending_modulus = float(bending_modulus)
         n = reference_points.shape[0]
         self.c0 = spontaneous_curvature_field(reference_points, self.triangles, spontaneous_curvature)
-        self.work = Curvatures(n, self.triangles.shape[0])
+        self.work = Curvatures(n, self.triangles.shape[0], self.triangles)
         self.phi = np.empty(n)
         self.lphi = np.empty(n)
         self.wn = np.empty((n, 3))
@@ -179,7 +176,8 @@ class Helfrich:
         self.beta = np.empty(n)
         self._ws = tuple(_k.BendingWork(self.bending_modulus, self.kind, self.c0,
                                         self.c0_laplacian, self.work.arrays,
-                                        self.phi, self.lphi, self.wn, self.vn, self.beta))
+                                        self.phi, self.lphi, self.wn, self.vn, self.beta,
+                                        np.empty((self.triangles.shape[0], 3, 3))))
 
     def workspace(self):
         """The bending argument group of the membrane kernels: a tuple in the layout of

@@ -20,6 +20,7 @@ Conventions
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from . import _kernels as _k
@@ -74,10 +75,11 @@ class Membrane:
         self._density = np.empty((n, 3))
         self._lumped = np.empty(n)
         # the fused kernel's argument groups, as plain tuples (see membrane._kernels)
-        self._reference = tuple(_k.Reference(self.triangles, ref.area0, ref.grad0))
+        self._reference = tuple(_k.Reference.build(self.triangles, ref.area0, ref.grad0, n))
         self._law = tuple(_k.LawParams(np.int64(law.kernel_code),
                                        np.ascontiguousarray(law.kernel_params, float)))
         self._loads = tuple(_k.Loads(self._force, self._lumped, self._density))
+        self._serial_args = None   # force_density_serial's work arrays, on its first call
         if kb > 0:
             self.bending = Helfrich(self.points0, self.triangles, kb, spontaneous_curvature,
                                     bending_force, spontaneous_curvature_laplacian)
@@ -103,20 +105,47 @@ class Membrane:
 
         Returns a new array, or fills and returns ``out`` (N, 3) when given.
         """
-        _k.membrane_force_density(self._x(points), self._reference, self._law, self._bending_work,
-                                  self._loads)
+        # one Numba thread: the serial scatter kernels (faster there); more: the parallel
+        # gather (the same numbers bitwise; membrane._kernels)
+        kernel = (_k.membrane_force_density_serial if numba.get_num_threads() == 1 else
+                  _k.membrane_force_density)
+        kernel(self._x(points), self._reference, self._law, self._bending_work, self._loads)
         if out is not None:
             out[...] = self._density
             return out
         return self._density.copy()
 
-    def kernel_arguments(self) -> tuple:
-        """The argument groups (reference, law, bending, loads) of the fused load kernel
-        (``capsule_fem.membrane.compiled.force_density(x, *groups)``), the ones
-        :meth:`force_density` passes: for compiled loops that call the kernel themselves.  The
-        loads group holds the output arrays (force, lumped areas, density) this membrane
-        reuses."""
-        return (self._reference, self._law, self._bending_work, self._loads)
+    def force_density_serial(self, points):
+        """f_m (N, 3) by the serial kernels of record (:mod:`capsule_fem.membrane._serial_kernels`,
+        the scatter-add algorithm before issue 18): the reference the parallel gather kernels
+        are tested against (equal bitwise: the same sums in the same order) and timed against.
+        A new array; work arrays of its own, allocated on the first call."""
+        from . import _serial_kernels as _s
+        x = self._x(points)
+        if self._serial_args is None:
+            n, m = self.n_points, self.triangles.shape[0]
+            loads = (np.empty((n, 3)), np.empty(n), np.empty((n, 3)))
+            bend = None
+            if self.bending is not None:
+                b = self.bending
+                geo = (np.empty((m, 3)),) + tuple(np.empty(n) if k in (0, 3, 4, 5, 6) else
+                                                  np.empty((n, 3)) for k in range(7))
+                bend = (b.bending_modulus, b.kind, b.c0, b.c0_laplacian, geo, np.empty(n),
+                        np.empty(n), np.empty((n, 3)), np.empty((n, 3)), np.empty(n))
+            self._serial_args = ((self.triangles, self._area0, self._grad0), self._law, bend, loads)
+        ref, law, bend, loads = self._serial_args
+        _s.membrane_force_density(x, ref, law, bend, loads)
+        return loads[2].copy()
+
+    def kernel_arguments(self):
+        """The fused load kernel's argument groups after the points: (reference, law,
+        bending, loads), plain tuples in the layouts of ``membrane._kernels`` (the loads'
+        arrays are the membrane's own: force (N, 3), lumped (N,), density (N, 3)), for a
+        compiled caller of the fused kernel (``membrane.compiled``): ``_kernels.
+        membrane_force_density`` (parallel gather) or, with one Numba thread,
+        ``membrane_force_density_serial`` (faster there), the choice
+        :meth:`force_density` makes."""
+        return self._reference, self._law, self._bending_work, self._loads
 
     def nodal_forces(self, points):
         """Nodal forces -dE/dx (N, 3) (a new array), Numba path."""

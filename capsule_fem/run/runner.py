@@ -72,6 +72,7 @@ from capsule_fem.rundir.names import (
     SCENE,
     SUMMARY,
 )
+from capsule_fem.stepping.threads import automatic_threads
 
 from .loop import Segment
 from .summary import summarise
@@ -202,7 +203,9 @@ class Run:
         write (OSError: full disk, read-only directory) or a directory in use."""
         try:
             self._open_directory()
-            return Segment(self).execute()
+            # the thread count for this mesh unless the user pinned one (stepping.threads)
+            with automatic_threads(self.model.n_nodes):
+                return Segment(self).execute()
         except OSError as exc:
             where = exc.filename or self.out
             why = exc.strerror or str(exc) or type(exc).__name__
