@@ -154,3 +154,33 @@ def test_environment_opt_out_runs_the_python_loop(tmp_path, monkeypatch):
     monkeypatch.setattr(Segment, "_step", spy)
     run(_scene(time__t_end=0.05), tmp_path, quiet=True)
     assert seen and all(c is None for c in seen)
+
+
+_FRESH = """
+import numpy as np
+from capsule_fem.model.fast_step import CompiledLoop
+from capsule_fem.model.model import build_model
+from capsule_fem.model.scene import parse_scene
+from capsule_fem.stepping.guards import Guards
+from capsule_fem.stepping.integrators import make_integrator
+sc = parse_scene({"capsule": {"shape": "prolate", "aspect_ratio": 2.0, "mesh_level": 1},
+                  "membrane": {"law": "skalak", "bending_modulus": 0.02},
+                  "time": {"t_end": 0.01, "volume_correction": True}})
+model = build_model(sc)
+loop = CompiledLoop.build(sc, model, Guards(model.triangles, 1.0, 1.0, 1e9, 1e9), "compiled")
+x, t, steps, h, lands, guard = loop.advance(model.initial_state(), 0.0, 0.01, 0.01, 5,
+                                            make_integrator("ab2"))
+assert steps == 5 and np.isfinite(x).all() and not guard
+print("ok")
+"""
+
+
+def test_first_call_in_a_fresh_process(tmp_path):
+    # the compiled loop as the process's first parallel code, compiled and then loaded from
+    # Numba's cache: the thread pool must be started first (a cached copy segfaulted before)
+    import subprocess
+    import sys
+    for _ in range(2):
+        r = subprocess.run([sys.executable, "-c", _FRESH], capture_output=True, text=True, timeout=600,
+                           check=False)
+        assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]

@@ -84,6 +84,10 @@ class CompiledLoop:
         self.membrane = model.membrane.kernel_arguments()
         self.stokes = model.solver.compiled_single_layer()
         self.work = tuple(np.zeros((n, 3)) for _ in range(9))
+        # the loop embeds parallel kernels: Numba's thread pool must be up before a cached
+        # copy of it runs (loaded from the cache, nothing else starts it: a segfault otherwise)
+        import numba
+        numba.get_num_threads()
         from . import (
             _step_kernels,  # the membrane and Stokes kernels, on first use only
         )
