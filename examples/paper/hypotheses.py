@@ -158,7 +158,6 @@ def _at(t, y, when):
 def table(names, runs_root: Path, t_end: float, csv_path: Path, images: Path | None) -> list[dict]:
     sweep, ids = plan(names, t_end, runs_root)
     rows, curves = [], {}
-    today = {}
     for (vn, cn), rid in ids.items():
         rd = Path(sweep.runs[rid].run_dir)
         s = _series(rd)
@@ -174,11 +173,14 @@ def table(names, runs_root: Path, t_end: float, csv_path: Path, images: Path | N
             curves[(vn, cn)] = (t, tb)
             row.update(t_end=float(t[-1]), theta_bar_100=_at(t, tb, 100.0), theta_bar_200=_at(t, tb, 200.0),
                        theta_bar_end=float(tb[-1]))
-        if vn == "today":
-            today[cn] = row["theta_bar_end"]
         rows.append(row)
     for row in rows:
-        ref, end, goal = today.get(row["case"], np.nan), row["theta_bar_end"], CASES[row["case"]].paper_theta
+        # today's theta_bar at the variant's own end (a shorter run is read against the same t)
+        end, goal = row["theta_bar_end"], CASES[row["case"]].paper_theta
+        ref = np.nan
+        if ("today", row["case"]) in curves and np.isfinite(row["t_end"]):
+            t0, tb0 = curves[("today", row["case"])]
+            ref = float(tb0[min(np.searchsorted(t0, row["t_end"]), len(t0) - 1)])
         if np.isfinite(ref) and np.isfinite(end) and row["variant"] != "today":
             moved = abs(end - goal) - abs(ref - goal)
             row["towards_paper_deg"] = round(-moved, 2)   # > 0: closer to the paper's theta_bar
