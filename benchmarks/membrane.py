@@ -195,7 +195,9 @@ def main(argv):
     for level in (2, 3, 4):
         m, x = shape(level)
         for label, kb in (("shear", 0.0), ("shear+bending", 0.2)):
-            mem = Membrane(m, Skalak(10.0), kb, "rest")
+            # the pointwise load: the one the skfem oracle reproduces (the balanced default
+            # adds a rigid-body projection, the same cost in both paths)
+            mem = Membrane(m, Skalak(10.0), kb, "rest", bending_force="pointwise")
             d_nb = mem.force_density(x).copy()
             d_sk = mem.force_density_skfem(x)
             # the two paths agree (tests/test_membrane_shear.py, test_bending.py)

@@ -35,22 +35,22 @@ def gather_force_density(mem, x):
     return args[3][2].copy()
 
 
-def test_force_density_takes_the_serial_kernels_on_one_thread(monkeypatch):
+def test_force_density_takes_the_serial_kernels_and_gather_is_the_same(monkeypatch):
+    # the time loop's path is the serial kernels at any thread count (faster on the machine
+    # measured, performance.md section 8); the gather gives the same numbers bitwise
     from capsule_fem.membrane import _kernels as k
     m, x = deformed(2)
     mem = Membrane(m, Skalak(10.0), 0.02, "rest")
     called = []
-    monkeypatch.setattr(k, "membrane_force_density_serial",
-                        lambda *a: called.append(1) or k.membrane_force_density(*a))
+    serial = k.membrane_force_density_serial
+    monkeypatch.setattr(k, "membrane_force_density_serial", lambda *a: called.append(1) or serial(*a))
     old = numba.get_num_threads()
     try:
-        numba.set_num_threads(1)
-        mem.force_density(x)
-        assert called == [1]
-        if numba.config.NUMBA_NUM_THREADS > 1:
-            numba.set_num_threads(2)
-            mem.force_density(x)
-            assert called == [1]
+        for n in sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)}):
+            numba.set_num_threads(n)
+            a = mem.force_density(x)
+            assert np.array_equal(a, mem.force_density_gather(x))
+        assert called and all(called)
     finally:
         numba.set_num_threads(old)
 

@@ -4,6 +4,7 @@ the call :meth:`Membrane.force_density` makes; the density is left in the last g
 third array (``Loads.density``)."""
 from __future__ import annotations
 
-from ._kernels import membrane_force_density as force_density
+# the serial kernels: faster than the gather at the sizes and thread counts measured
+from ._kernels import membrane_force_density_serial as force_density
 
 __all__ = ["force_density"]

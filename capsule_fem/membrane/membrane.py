@@ -20,7 +20,6 @@ Conventions
 """
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from . import _kernels as _k
@@ -65,7 +64,7 @@ class Membrane:
         self.bending_modulus = kb
         self.points0 = np.ascontiguousarray(reference_mesh.points, float)
         self.triangles = np.ascontiguousarray(reference_mesh.triangles, np.int64)
-        n, m = self.points0.shape[0], self.triangles.shape[0]
+        n = self.points0.shape[0]
         self.n_points = n
         ref = ReferenceSurface.build(self.points0, self.triangles)
         self._ref = ref
@@ -105,14 +104,23 @@ class Membrane:
 
         Returns a new array, or fills and returns ``out`` (N, 3) when given.
         """
-        # one Numba thread: the serial scatter kernels (faster there); more: the parallel
-        # gather (the same numbers bitwise; membrane._kernels)
-        kernel = (_k.membrane_force_density_serial if numba.get_num_threads() == 1 else
-                  _k.membrane_force_density)
-        kernel(self._x(points), self._reference, self._law, self._bending_work, self._loads)
+        # the serial scatter kernels at any thread count: on the 2-core machine we measured,
+        # the parallel gather (the same numbers bitwise) was slower at 1 and 2 threads at
+        # every size up to 10,242 nodes (docs/reports/performance.md section 8);
+        # force_density_gather runs it
+        _k.membrane_force_density_serial(self._x(points), self._reference, self._law,
+                                         self._bending_work, self._loads)
         if out is not None:
             out[...] = self._density
             return out
+        return self._density.copy()
+
+    def force_density_gather(self, points):
+        """f_m (N, 3) by the parallel gather kernels (a prange over triangles, then over nodes;
+        bitwise the serial kernels' numbers), for machines where threads pay at this size.
+        A new array."""
+        _k.membrane_force_density(self._x(points), self._reference, self._law, self._bending_work,
+                                  self._loads)
         return self._density.copy()
 
     def force_density_serial(self, points):

@@ -24,8 +24,8 @@ from ._kernels import remove_volume_flux, shortest_edge
 # ---------------------------------------------------------------------------------------
 _PACKAGE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 _DEPENDENCIES = tuple(os.path.join(_PACKAGE, *p.split("/")) for p in (
-    "model/_step_kernels.py", "model/_kernels.py", "membrane/_kernels.py", "stokes/_kernels.py", "stokes/flows.py",
-    "stepping/_kernels.py", "mesh/primitives.py"))
+    "model/_step_kernels.py", "model/_kernels.py", "membrane/_kernels.py", "membrane/_serial_kernels.py",
+    "stokes/_kernels.py", "stokes/flows.py", "stepping/_kernels.py", "mesh/primitives.py"))
 _LOOP_FUNCTIONS = ("state_velocity_lambda1", "_unit_normals", "advance_ab2")
 
 
