@@ -167,8 +167,8 @@ def test_auto_threads_respects_set_num_threads_and_restores(monkeypatch):
             assert n == most == numba.get_num_threads()
         with automatic_threads(AUTO_MIN_NODES, 1) as n:             # busy machine
             assert n == 1 == numba.get_num_threads()
-        with automatic_threads(AUTO_MIN_NODES) as n:                # idle_threads()
-            assert 1 <= n <= most
+        with automatic_threads(AUTO_MIN_NODES) as n:                # default: not the load
+            assert n == most == numba.get_num_threads()
         numba.set_num_threads(1)                              # a sweep task's pin
         assert threads_pinned({})
         with automatic_threads(10**6) as n:

@@ -9,10 +9,11 @@ thread costs more than it saves.  :func:`auto_threads` is the rule: one thread b
 were not measured (the machine has two cores): the rule hands them all over above the
 threshold, as before.
 
-Where the other processes already keep the cores busy (the 1-minute load average), the
-threads they leave idle are what is available (never fewer than 1): a parallel launch waits
-for every one of its threads, and on this 2-core machine at load 7 one launch of the
-membrane load took 42 ms on 2 threads against 0.035 ms on 1 (benchmarks/membrane.py).
+:func:`idle_threads` says how many threads the other processes leave idle (the 1-minute
+load average): on a busy machine a parallel launch waits for every one of its threads (at
+load 7 on 2 cores one launch of the membrane load took 42 ms on 2 threads against 0.035 ms
+on 1, benchmarks/membrane.py). It is not applied by default, because a run's thread count
+would then depend on what ran before it; pass it as ``available`` to use it.
 
 An explicit choice always wins (:func:`threads_pinned`): ``NUMBA_NUM_THREADS`` in the
 environment (a sweep's LocalCluster sets it for its workers, ``threads_per_run``), or a
@@ -70,7 +71,7 @@ def idle_threads() -> int:
 @contextlib.contextmanager
 def automatic_threads(n_nodes: int, available: int | None = None):
     """Within the block, Numba uses ``auto_threads(n_nodes, available)`` threads
-    (``available``: :func:`idle_threads` when None) unless they are pinned
+    (``available``: Numba's maximum when None) unless they are pinned
     (:func:`threads_pinned`); the previous count is restored afterwards.  Yields the count
     in force."""
     import numba
@@ -79,7 +80,7 @@ def automatic_threads(n_nodes: int, available: int | None = None):
         yield before
         return
     if available is None:
-        available = idle_threads()
+        available = numba.config.NUMBA_NUM_THREADS
     n = auto_threads(n_nodes, min(int(available), numba.config.NUMBA_NUM_THREADS))
     numba.set_num_threads(n)
     try:
