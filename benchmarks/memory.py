@@ -34,7 +34,7 @@ out = {"case": case, "level": level, "lambda": lam}
 if case == "run":
     import tomllib
     from pathlib import Path
-    from capsule_fem.stepping.integrators import adaptive_dt
+    from capsule_fem.stepping.timestep import adaptive_dt
     from capsule_fem.mesh.surface import shortest_edge
     from capsule_fem.model.model import build_model, reference_mesh
     from capsule_fem.run.runner import Run

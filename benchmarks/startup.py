@@ -33,7 +33,9 @@ t0 = time.perf_counter()
 import capsule_fem.run.runner as R
 from capsule_fem.model.scene import load_scene
 from capsule_fem.model.model import build_model
-from capsule_fem.stepping.integrators import Guards, make_integrator, adaptive_dt
+from capsule_fem.stepping.guards import Guards
+from capsule_fem.stepping.integrators import make_integrator
+from capsule_fem.stepping.timestep import adaptive_dt
 from capsule_fem.mesh.surface import enclosed_volume, surface_area
 t1 = time.perf_counter()
 sc = load_scene("examples/prolate_shear.toml", ["time.t_end=0.01"])
