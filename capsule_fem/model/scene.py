@@ -56,7 +56,7 @@ from __future__ import annotations
 import math
 import sys
 from pathlib import Path
-from typing import Any, Literal, Union
+from typing import Any, ClassVar, Literal, Union
 
 from pydantic import (
     BaseModel,
@@ -107,6 +107,19 @@ class _Section(BaseModel):
     # strict: TOML already carries types, so "0.2" (a string) or 1 (for a bool) is an
     # error rather than silently coerced; integers are still accepted for floats.
     model_config = ConfigDict(extra="forbid", validate_assignment=True, strict=True)
+    # keys added after 0.1 that are left out of the dump while they hold their defaults, so
+    # the resolved TOML of a scene that does not use them -- in scene.toml, the checkpoint,
+    # diagnostics.h5 and a sweep's run identity -- is the text it was before they existed
+    LEFT_OUT_AT_DEFAULT: ClassVar[tuple[str, ...]] = ()
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        d = handler(self)
+        if isinstance(d, dict):
+            for key in self.LEFT_OUT_AT_DEFAULT:
+                if getattr(self, key) == type(self).model_fields[key].default:
+                    d.pop(key, None)
+        return d
 
 
 def _finite(v: float, what: str) -> float:
@@ -148,6 +161,8 @@ MAX_RECORDS = {"diagnostics_every": 1e7, "vtk_every": 1e5, "checkpoint_every": 1
 
 
 class CapsuleSection(_Section):
+    LEFT_OUT_AT_DEFAULT = ("mesh_mapping", "mesh_axis_through")
+
     shape: str = Field(
         "prolate",
         description="Rest shape: a sphere, a prolate or an oblate spheroid (see aspect_ratio), or the "
@@ -248,19 +263,6 @@ class CapsuleSection(_Section):
                              f'(capsule.shape) is used as it is; allowed with a mesh file: "{default}"')
         return v
 
-    @model_serializer(mode="wrap")
-    def _dump(self, handler):
-        """``mesh_mapping`` and ``mesh_axis_through`` are left out of the dump while they
-        hold their defaults, so the resolved TOML of a scene on the historic mesh -- in
-        scene.toml, the checkpoint, diagnostics.h5 and a sweep's run identity -- is the text
-        it was before the keys existed."""
-        d = handler(self)
-        if isinstance(d, dict):
-            for key in ("mesh_mapping", "mesh_axis_through"):
-                if getattr(self, key) == type(self).model_fields[key].default:
-                    d.pop(key, None)
-        return d
-
     @field_validator("orientation_deg")
     @classmethod
     def _orient(cls, v):
@@ -279,6 +281,8 @@ class CapsuleSection(_Section):
 
 
 class MembraneSection(_Section):
+    LEFT_OUT_AT_DEFAULT = ("spontaneous_curvature_laplacian", "mean_curvature_convention")
+
     law: Literal["skalak", "neo-hookean", "tension"] = Field(
         "skalak",
         description="In-plane law of the membrane: Skalak (shear and area resistance, area "
@@ -346,19 +350,6 @@ class MembraneSection(_Section):
         """Effective over given bending modulus: 4 under the "sum" convention, else 1."""
         return 4.0 if self.mean_curvature_convention == "sum" else 1.0
 
-    @model_serializer(mode="wrap")
-    def _dump(self, handler):
-        """``spontaneous_curvature_laplacian`` and ``mean_curvature_convention`` are left out
-        of the dump while they have their defaults ("kept", "half-sum"), so the resolved TOML
-        of a scene that does not name them -- in scene.toml, the checkpoint and diagnostics.h5
-        -- is the text it was before the keys existed (and a sweep's run identity with it)."""
-        d = handler(self)
-        if isinstance(d, dict) and self.spontaneous_curvature_laplacian == "kept":
-            d.pop("spontaneous_curvature_laplacian", None)
-        if isinstance(d, dict) and self.mean_curvature_convention == "half-sum":
-            d.pop("mean_curvature_convention", None)
-        return d
-
     @field_validator("skalak_C")
     @classmethod
     def _c(cls, v: float) -> float:
@@ -390,6 +381,8 @@ class MembraneSection(_Section):
 
 
 class FlowSection(_Section):
+    LEFT_OUT_AT_DEFAULT = ("single_layer_rule", "formulation")
+
     kind: Literal["simple-shear", "planar-extension"] = Field(
         "simple-shear",
         description="Undisturbed flow, in units of its rate: simple shear u = (y, 0, 0) (x flow, "
@@ -429,19 +422,6 @@ class FlowSection(_Section):
                     "for large lambda: the O(1) density's single-layer error does not shrink "
                     "with the O(1/lambda) deformation rate). The same single layer at lambda = 1.")
 
-    @model_serializer(mode="wrap")
-    def _dump(self, handler):
-        """``formulation`` is left out of the dump while it is "direct" (the default), so the
-        resolved TOML of a scene that does not name it -- in scene.toml, the checkpoint,
-        diagnostics.h5 and a sweep's run identity -- is the text it was before the key existed."""
-        d = handler(self)
-        if isinstance(d, dict) and self.formulation == "direct":
-            d.pop("formulation", None)
-        # single_layer_rule likewise while it is "vertex" (the default)
-        if isinstance(d, dict) and self.single_layer_rule == "vertex":
-            d.pop("single_layer_rule", None)
-        return d
-
     @field_validator("capillary_number", "viscosity_ratio")
     @classmethod
     def _pos(cls, v: float, info: ValidationInfo) -> float:
@@ -449,6 +429,8 @@ class FlowSection(_Section):
 
 
 class TimeSection(_Section):
+    LEFT_OUT_AT_DEFAULT = ("tolerance",)
+
     t_end: float = Field(
         200.0,
         description="Simulated time at which the run ends, in units of 1/gammadot (strain units).",
@@ -514,16 +496,6 @@ class TimeSection(_Section):
             data = {"dt_factor": TOLERANCE_DT_FACTOR, "bending_dt_factor": TOLERANCE_BENDING_DT_FACTOR,
                     **data}
         return data
-
-    @model_serializer(mode="wrap")
-    def _dump(self, handler):
-        """``tolerance`` is left out of the dump while it is 0 (the fixed rule), so a
-        fixed-rule scene's resolved TOML -- in scene.toml, the checkpoint and
-        diagnostics.h5 -- is the text it was before the key existed."""
-        d = handler(self)
-        if isinstance(d, dict) and not self.tolerance:
-            d.pop("tolerance", None)
-        return d
 
     @field_validator("tolerance")
     @classmethod
