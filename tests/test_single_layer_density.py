@@ -224,17 +224,6 @@ def test_agrees_with_the_direct_form_as_the_mesh_is_refined(lam):
     assert errs[-1] < {0.2: 3e-3, 5.0: 4.2e-3}[lam]
 
 
-def test_lambda_one_limit_is_continuous():
-    # At lambda = 1 +- 1e-6 the solve must give the lambda = 1 single layer to O(1e-6), as the
-    # direct form (test_stokes.py): kappa ~ 5e-7 times O(1) terms.
-    m = spheroid(2.0, 2)
-    f = np.random.default_rng(5).normal(size=m.points.shape)
-    u1 = StokesSolver(m, 1.0).velocity(m.points, f)
-    for lam in (1 - 1e-6, 1 + 1e-6):
-        u = SingleLayerDensitySolver(m, lam, tol=1e-12).velocity(m.points, f)
-        assert np.abs(u - u1).max() < 1e-5 * np.abs(u1).max()
-
-
 def test_translation_and_rotation_invariance():
     # Differences of positions only and vector-covariant quadrature: u(R x + c, R f; R L R^T)
     # = R u(x, f; L) to round-off x GMRES tolerance (as test_stokes.py).

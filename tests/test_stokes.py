@@ -129,15 +129,18 @@ def test_single_layer_of_normal_harmonic_load_is_second_order(spheres, l):
     assert errs[-1] < 1e-3, errs
 
 
+@pytest.mark.parametrize("rule", ["vertex", "strain-subtraction"])
 @pytest.mark.parametrize("lam", [1.0, 5.0])
 @pytest.mark.parametrize("field", ["unit", "lumped"])
-def test_uniform_normal_load_gives_zero_velocity(field, lam):
+def test_uniform_normal_load_gives_zero_velocity(field, lam, rule):
     # A uniform pressure on a closed surface moves no fluid (S[n] = 0).  With the subtraction the
     # discrete density p nu - c_i nu is identically zero for the load p nu (nu the solver's nodal
     # normal field: unit vertex normals, or a_j / w_j, which is exactly the nodal force density
     # of a pressure), so the velocity is zero to float64 round-off (1e-13 of the load, which
     # would give ~0.1 |p| without the identity) on an arbitrary, jittered, non-convex-ish mesh,
-    # for lambda = 1 and in the lambda != 1 right-hand side.
+    # for lambda = 1 and in the lambda != 1 right-hand side.  With the strain subtraction
+    # (tests/test_tangential_single_layer.py) the load has no tangential part (b_i = 0 to
+    # round-off), so that rule adds nothing and the same bound holds.
     m = spheroid(2.0, 2)
     rng = np.random.default_rng(21)
     x = m.points + 0.03 * rng.normal(size=m.points.shape)
@@ -145,7 +148,7 @@ def test_uniform_normal_load_gives_zero_velocity(field, lam):
     bk.nodal_geometry(x, m.triangles, w, a)
     nu = a / np.linalg.norm(a, axis=1)[:, None] if field == "unit" else a / w[:, None]
     p = 2.5
-    solver = StokesSolver(m, lam, flow=ZERO_FLOW, normal_subtraction=field)
+    solver = StokesSolver(m, lam, flow=ZERO_FLOW, normal_subtraction=field, single_layer_rule=rule)
     u = solver.velocity(x, p * nu)
     assert np.abs(u).max() < 1e-13 * p
     # the same load without the subtraction moves the nodes at O(h) (sanity of the test)
@@ -327,14 +330,17 @@ def test_translation_and_rotation_invariance(lam):
     assert np.abs(u2 - u1 @ R.T).max() < 1e-10 * np.abs(u1).max()
 
 
-def test_lambda_one_limit_of_second_kind_equation():
+@pytest.mark.parametrize("formulation", ["direct", "single-layer-density"])
+def test_lambda_one_limit_of_second_kind_equation(formulation):
     # The lambda != 1 equation is continuous in lambda: at lambda = 1 +- 1e-6 it must give the
-    # lambda = 1 single-layer result to O(1e-6) (kappa D[u] term of size 5e-7 |u|).
+    # lambda = 1 single-layer result to O(1e-6) (kappa D[u] term of size 5e-7 |u|), in either
+    # formulation (the single-layer density's kappa D'[q] term is as small).
+    from capsule_fem.stokes.single_layer_density import make_solver
     m = spheroid(2.0, 2)
     f = np.random.default_rng(5).normal(size=m.points.shape)
     u1 = StokesSolver(m, 1.0).velocity(m.points, f)
     for lam in (1 - 1e-6, 1 + 1e-6):
-        u = StokesSolver(m, lam, tol=1e-12).velocity(m.points, f)
+        u = make_solver(m, viscosity_ratio=lam, tol=1e-12, formulation=formulation).velocity(m.points, f)
         assert np.abs(u - u1).max() < 1e-5 * np.abs(u1).max()
 
 

@@ -43,7 +43,6 @@ import pytest
 
 from capsule_fem.mesh.shapes import icosphere, spheroid
 from capsule_fem.mesh.topology import edge_lengths
-from capsule_fem.stokes import _kernels as bk
 from capsule_fem.stokes.flows import LinearFlow
 from capsule_fem.stokes.solver import StokesSolver
 
@@ -179,23 +178,6 @@ def test_rotational_load_at_viscosity_ratio(lam):
         errs.append(np.abs(u - np.cross(OMEGA, n) / 3).max() * 3)
     assert_order_above(hs, errs, 1.75, f"lambda = {lam}: measured 1.88-1.92 less ~0.15")
     assert errs[-1] < 1.25 * 1.15e-3
-
-
-@pytest.mark.parametrize("lam", [1.0, 5.0])
-@pytest.mark.parametrize("field", ["unit", "lumped"])
-def test_uniform_normal_load_still_gives_zero_velocity(field, lam):
-    # as test_stokes.py's test_uniform_normal_load_gives_zero_velocity: the load p nu has no
-    # tangential part (b_i = 0, to round-off), so the strain subtraction adds nothing and the
-    # velocity is zero to float64 round-off on a jittered mesh, at lambda = 1 and != 1
-    m = spheroid(2.0, 2)
-    rng = np.random.default_rng(21)
-    x = m.points + 0.03 * rng.normal(size=m.points.shape)
-    w, a = np.zeros(m.n_points), np.zeros((m.n_points, 3))
-    bk.nodal_geometry(x, m.triangles, w, a)
-    nu = a / np.linalg.norm(a, axis=1)[:, None] if field == "unit" else a / w[:, None]
-    p = 2.5
-    s = StokesSolver(m, lam, flow=ZERO_FLOW, normal_subtraction=field, single_layer_rule="strain-subtraction")
-    assert np.abs(s.velocity(x, p * nu)).max() < 1e-13 * p
 
 
 def test_rule_is_checked():
