@@ -13,12 +13,13 @@ import pytest
 
 from capsule_fem.model.fast_step import LOOP_ENV, CompiledLoop, loop_choice, unsupported
 from capsule_fem.model.model import build_model
-from capsule_fem.model.scene import parse_scene
 from capsule_fem.run.loop import Segment
 from capsule_fem.run.runner import run
 from capsule_fem.rundir.checkpoint import load_checkpoint
 from capsule_fem.rundir.diagnostics import read_diagnostics
 from capsule_fem.stepping.guards import Guards, InstabilityError
+
+from helpers.scenes import scene_from
 
 SMALL = {
     "capsule": {"shape": "prolate", "aspect_ratio": 2.0, "mesh_level": 1, "orientation_deg": [90.0, 30.0]},
@@ -30,11 +31,7 @@ SMALL = {
 
 
 def _scene(**over):
-    data = {k: dict(v) for k, v in SMALL.items()}
-    for dotted, v in over.items():
-        sec, key = dotted.split("__")
-        data[sec][key] = v
-    return parse_scene(data)
+    return scene_from(SMALL, **over)
 
 
 def _run(sc, out, loop, monkeypatch, **kw):

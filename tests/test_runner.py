@@ -21,6 +21,8 @@ from capsule_fem.model.model import build_model, rotation_to_axis
 from capsule_fem.run.runner import Run, RunError, run
 from capsule_fem.model.scene import load_scene, parse_scene, scene_to_toml
 
+from helpers.scenes import scene_from
+
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 SMALL = {
@@ -33,11 +35,7 @@ SMALL = {
 
 
 def _scene(**over):
-    data = {k: dict(v) for k, v in SMALL.items()}
-    for dotted, v in over.items():
-        sec, key = dotted.split("__")
-        data[sec][key] = v
-    return parse_scene(data)
+    return scene_from(SMALL, **over)
 
 
 class Crash(RuntimeError):
