@@ -61,10 +61,14 @@ SHEAR_TOP, SHEAR_BOTTOM = 1.28, 0.0025
 BEND_TOP, BEND_BOTTOM = 6.4, 0.025
 
 
+VISCOSITY_RATIO = [1.0]   # lambda of every trial (--viscosity-ratio sets it)
+
+
 def _scene(level, ca, kb, dt_factor, bending_dt_factor, steps=STEPS):
     d = scene_dict({"capsule.mesh_level": level, "flow.capillary_number": ca,
                     "membrane.bending_modulus": kb, "time.dt_factor": dt_factor,
-                    "time.bending_dt_factor": bending_dt_factor})
+                    "time.bending_dt_factor": bending_dt_factor,
+                    "flow.viscosity_ratio": VISCOSITY_RATIO[0]})
     dt, l_min = rest_dt(d)
     t_end = steps * dt
     d["time"]["t_end"] = t_end
@@ -77,9 +81,11 @@ def trial(level, ca, kb, dt_factor, bending_dt_factor, runs: Path) -> dict:
     from capsule_fem.rundir.diagnostics import read_diagnostics
 
     d, dt, l_min = _scene(level, ca, kb, dt_factor, bending_dt_factor)
-    out = runs / f"L{level}_Ca{ca:g}_kB{kb:g}_f{dt_factor:.4g}_b{bending_dt_factor:.4g}"
+    lam = VISCOSITY_RATIO[0]
+    out = runs / (f"L{level}_Ca{ca:g}_kB{kb:g}_f{dt_factor:.4g}_b{bending_dt_factor:.4g}"
+                  + ("" if lam == 1.0 else f"_lam{lam:g}"))
     r = run_case(out.name, d, out, cpu_budget_s=300.0)
-    r.update(level=level, Ca=ca, kB=kb, dt_factor=dt_factor, bending_dt_factor=bending_dt_factor,
+    r.update(level=level, Ca=ca, kB=kb, viscosity_ratio=lam, dt_factor=dt_factor, bending_dt_factor=bending_dt_factor,
              dt=dt, l_min=l_min)
     jitter = math.nan
     if r["outcome"] == "completed":
@@ -122,7 +128,7 @@ def largest_stable(f_of, top, bottom, log):
 
 
 def _log(r):
-    print(f"  L{r['level']} Ca {r['Ca']:g} kB {r['kB']:g} f {r['dt_factor']:.4g} b {r['bending_dt_factor']:.4g}"
+    print(f"  L{r['level']} lambda {r['viscosity_ratio']:g} Ca {r['Ca']:g} kB {r['kB']:g} f {r['dt_factor']:.4g} b {r['bending_dt_factor']:.4g}"
           f" dt {r['dt']:.3g}: {'stable' if r['stable'] else 'UNSTABLE'} ({r['outcome']}"
           f"{': ' + r['cause'][:60] if r['cause'] else ''}; t {r['t_reached']:.3g}/{r['t_end']:.3g}, "
           f"{r['steps']} steps, jitter {r['energy_jitter']:.2g}, {r['cpu_s']:.1f} CPU s)", flush=True)
@@ -145,7 +151,8 @@ def shear_map(levels, runs, cas=CAS, kbs=KBS):
                 lim, trials = largest_stable(lambda f: trial(level, ca, kb, f, 1e3, runs),
                                              SHEAR_TOP, SHEAR_BOTTOM, _log)
                 l_min = trials[0]["l_min"]
-                rows.append({"level": level, "Ca": ca, "kB": kb, "l_min": l_min, "dt_factor_max": lim,
+                rows.append({"level": level, "lambda": VISCOSITY_RATIO[0], "Ca": ca, "kB": kb, "l_min": l_min,
+                             "dt_factor_max": lim,
                              "at_top": lim == SHEAR_TOP, "dt_max": None if lim is None else lim * ca * l_min,
                              "cpu_s": sum(t["cpu_s"] for t in trials), "trials": len(trials),
                              **_nearest_unstable(trials, "dt_factor")})
@@ -162,7 +169,8 @@ def bending_map(levels, runs, cas=CAS, kbs=KBS):
                 lim, trials = largest_stable(lambda b: trial(level, ca, kb, 1e3, b, runs),
                                              BEND_TOP, BEND_BOTTOM, _log)
                 l_min = trials[0]["l_min"]
-                rows.append({"level": level, "Ca": ca, "kB": kb, "l_min": l_min, "bending_dt_factor_max": lim,
+                rows.append({"level": level, "lambda": VISCOSITY_RATIO[0], "Ca": ca, "kB": kb, "l_min": l_min,
+                             "bending_dt_factor_max": lim,
                              "at_top": lim == BEND_TOP,
                              "dt_max": None if lim is None else lim * ca * l_min ** 3 / kb,
                              "cpu_s": sum(t["cpu_s"] for t in trials), "trials": len(trials),
@@ -215,11 +223,11 @@ def markdown(res: dict) -> str:
                              "largest stable bending_dt_factor (dt_factor 1e3)")):
         if not res.get(part):
             continue
-        out.append(f"| level | Ca | kB | l_min | {what} | dt_max | "
-                   "smallest unstable tried: its cause | trials | CPU s |\n|---|---|---|---|---|---|---|---|---|")
+        out.append(f"| level | lambda | Ca | kB | l_min | {what} | dt_max | "
+                   "smallest unstable tried: its cause | trials | CPU s |\n|---|---|---|---|---|---|---|---|---|---|")
         for r in res[part]:
             lim = _f(r[key]) + (" (grid top: >=)" if r["at_top"] else "")
-            out.append(f"| {r['level']} | {r['Ca']:g} | {r['kB']:g} | {r['l_min']:.4f} | {lim} | "
+            out.append(f"| {r['level']} | {r.get('lambda', 1.0):g} | {r['Ca']:g} | {r['kB']:g} | {r['l_min']:.4f} | {lim} | "
                        f"{_f(r['dt_max'])} | {_f(r['nearest_unstable'])}: {r['nearest_unstable_cause'][:60]} | {r['trials']} | "
                        f"{r['cpu_s']:.1f} |")
         out.append("")
@@ -242,7 +250,12 @@ def main(argv=None):
     ap.add_argument("--ca", nargs="*", type=float, default=list(CAS))
     ap.add_argument("--kb", nargs="*", type=float, default=list(KBS))
     ap.add_argument("--runs", default="runs/checks/stab")
+    ap.add_argument("--viscosity-ratio", type=float, default=1.0,
+                    help="lambda of every trial (default 1, the base case)")
     args = ap.parse_args(argv)
+    if not (math.isfinite(args.viscosity_ratio) and args.viscosity_ratio > 0.0):
+        ap.error(f"--viscosity-ratio must be a finite positive number, got {args.viscosity_ratio}")
+    VISCOSITY_RATIO[0] = args.viscosity_ratio
     runs = Path(args.runs)
     runs.mkdir(parents=True, exist_ok=True)
     stamp = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
