@@ -359,6 +359,81 @@ def test_warm_start_reduces_iterations_and_keeps_answer():
     assert s.last_iterations < cold
 
 
+def test_warm_start_is_the_lagrange_extrapolation_in_time():
+    # The start of a call at time t is the polynomial through the kept solutions at their call
+    # times (StokesSolver._initial_guess): for data exactly quadratic in t, w_j = p + q t_j +
+    # r t_j^2, the quadratic start is exact (round-off: three terms of size ~1 with weights of
+    # size <= 10 at a ratio of 1.5 steps, so 1e-13), the linear one is off by r (t - t0)(t - t1).
+    m = spheroid(2.0, 1)
+    n3 = 3 * m.points.shape[0]
+    rng = np.random.default_rng(11)
+    p, q, r = rng.normal(size=(3, n3))
+    times = np.array([0.30, 0.28, 0.25])          # newest first, unequal steps
+    rows = np.column_stack([p + q * times[:, None] + r * times[:, None] ** 2,
+                            times])
+    t = 0.33
+    exact = p + q * t + r * t * t
+    s = StokesSolver(m, 5.0)
+    s.set_warm_start(rows)
+    assert np.abs(s._initial_guess(None, t) - exact).max() < 1e-13 * np.abs(exact).max()
+    s1 = StokesSolver(m, 5.0, warm_start_order=1)
+    s1.set_warm_start(rows)
+    linear_error = np.abs(r * (t - times[0]) * (t - times[1]))
+    assert np.allclose(np.abs(s1._initial_guess(None, t) - exact), linear_error, rtol=1e-9, atol=1e-13)
+    # a jump in time (outside [t0, t0 + 4 (t0 - t1)]) or a repeated time: the last solution
+    for t_far in (0.20, 0.30 + 4.5 * 0.02):
+        assert np.array_equal(s._initial_guess(None, t_far), rows[0, :n3])
+
+
+def test_warm_start_keeps_three_times_and_reads_old_checkpoints():
+    # _remember keeps the newest three calls at strictly decreasing times (a second call at
+    # the newest time replaces it, as Heun's corrector after its predictor); warm starts from
+    # checkpoints before the times were kept ((3N,), (2, 3N)) give the rule of then.
+    m = spheroid(2.0, 1)
+    n3 = 3 * m.points.shape[0]
+    s = StokesSolver(m, 5.0)
+    for k, t in enumerate((0.0, 0.1, 0.1, 0.2, 0.3)):
+        s._remember(np.full(n3, float(k)), t)
+    ws = s.warm_start
+    assert ws.shape == (3, n3 + 1)
+    assert list(ws[:, -1]) == [0.3, 0.2, 0.1] and list(ws[:, 0]) == [4.0, 3.0, 2.0]
+    s2 = StokesSolver(m, 5.0)
+    s2.set_warm_start(ws)
+    assert np.array_equal(s2.warm_start, ws)
+    w0, w1 = np.arange(n3, dtype=float), np.ones(n3)
+    s2.set_warm_start(np.stack([w0, w1]))
+    assert np.array_equal(s2._initial_guess(None, 7.0), 2.0 * w0 - w1)
+    s2.set_warm_start(w0)
+    assert np.array_equal(s2._initial_guess(None, 7.0), w0)
+
+
+def test_quadratic_warm_start_needs_fewer_arnoldi_steps_on_a_trajectory():
+    # Item 4 of issue 18: along a smooth trajectory (a spheroid rotating and stretching, a
+    # smooth load) the quadratic start's error is O(dt^3) against O(dt^2), so GMRES (tol
+    # 1e-8) needs fewer Arnoldi steps; measured 1.8 against 4.1 per solve on the heaviest paper
+    # scene (docs/reports/performance.md section 9).  Asserted: at least 25 % fewer in all,
+    # and the same velocities to the GMRES tolerance (1e-6 relative: the residual bound 1e-8
+    # times the conditioning of the lambda = 5 operator, well below).
+    m = spheroid(2.0, 2)
+    x0 = m.points
+    f0 = np.random.default_rng(3).normal(size=x0.shape)
+    totals, results = {}, {}
+    for order in (1, 2):
+        s = StokesSolver(m, 5.0, warm_start_order=order)
+        its, us = 0, []
+        for k in range(40):
+            t = 0.004 * k
+            c, sn = np.cos(0.3 * t), np.sin(0.3 * t)
+            R = np.array([[c, -sn, 0.0], [sn, c, 0.0], [0.0, 0.0, 1.0]])
+            x = (x0 * np.array([1.0 + 0.2 * t, 1.0, 1.0 / (1.0 + 0.2 * t)])) @ R.T
+            us.append(s.velocity(x, f0 * (1.0 + t), t))
+            if k >= 3:
+                its += s.last_iterations
+        totals[order], results[order] = its, np.array(us)
+    assert totals[2] <= 0.75 * totals[1], totals
+    assert np.abs(results[2] - results[1]).max() < 1e-6 * np.abs(results[1]).max()
+
+
 def test_dense_and_matrix_free_double_layer_agree():
     # Two code paths of the same operator: round-off (GMRES tol 1e-12).
     m = spheroid(2.0, 2)

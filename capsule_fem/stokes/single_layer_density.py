@@ -51,7 +51,7 @@ Deflation (the weighted transpose of the direct form's, same spectrum):
 Dense up to ``dense_max_nodes`` (the matrix of K' assembled once per call, GMRES compiled:
 ``_kernels.gmres_deflated`` with the adjoint's vectors), matrix-free above (the compiled
 row sums of ``_adjoint`` inside the Python GMRES of ``stokes.gmres``, same algorithm).  The
-GMRES warm start is the solver's (last one or two densities, extrapolated).  Backend "dense"
+GMRES warm start is the solver's (the last densities, extrapolated in time).  Backend "dense"
 only.
 """
 from __future__ import annotations
@@ -146,7 +146,7 @@ class SingleLayerDensitySolver(StokesSolver):
         # n_L goes in its nv slot, its left vector W nv in the a slot
         op = tuple(DeflatedOperator(x=x, a3=a3, a=(w[:, None] * nv3).reshape(-1),
                                     nv=nl.reshape(-1), w=w, V=V, kappa=kap))
-        q0 = self._initial_guess(b1)
+        q0 = self._initial_guess(b1, t)
         if self.dense:
             mat = self._mat
             _adjoint.adjoint_matrix(x, a3, w, mat)
@@ -180,7 +180,7 @@ class SingleLayerDensitySolver(StokesSolver):
             warnings.warn(f"SingleLayerDensitySolver: GMRES stopped after {its} iterations at "
                           f"relative residual {self.last_residual:.2e} > tol {self.tol:.1e}",
                           RuntimeWarning, stacklevel=4)
-        self._remember(q)
+        self._remember(q, t)
         self.last_iterations = its
         return q.reshape(n, 3)
 

@@ -25,8 +25,9 @@ lambda in [0.01, 100]:
 
 The deflated system is solved by GMRES (restarted, relative residual ``tol``) in one compiled
 call (``_kernels.gmres_deflated``), started
-from the linear extrapolation of the previous two calls' solutions (about 2 iterations per time
-step instead of 6-7 from the last solution alone, benchmarks/step.py); up to ``dense_max_nodes`` the double-layer matrix is
+from the quadratic extrapolation in time of the previous three calls' solutions (1.8 Arnoldi
+steps per time step on the heaviest paper scene, against 4.1 from the linear extrapolation
+of two; see StokesSolver._initial_guess); up to ``dense_max_nodes`` the double-layer matrix is
 assembled once per call (benchmarks/stokes.py compares it with a dense LU of the same operator).
 See _kernels for the quadrature.
 
@@ -138,8 +139,12 @@ class StokesSolver:
         smaller volume drift measured in the capsule benchmark scene (see module docstring).
     tol, restart, max_iterations : GMRES controls (relative residual).
     extrapolate : bool
-        Start GMRES from the linear extrapolation of the last two solutions (default) rather
+        Start GMRES from an extrapolation of the last solutions in time (default) rather
         than from the last one; the answer is the same to ``tol``.
+    warm_start_order : int
+        Degree of that extrapolation: 2 (default, quadratic through the last three
+        solutions), 1 (linear, the rule before 0.3) or 0 (the last solution); see
+        :meth:`_initial_guess`.
     dense_max_nodes : int
         Up to this many nodes the double-layer operator is assembled as a dense matrix once per
         call (cheaper than on-the-fly sums over several GMRES iterations); above, matrix-free.
@@ -170,7 +175,8 @@ class StokesSolver:
                  near_order: int = 2, self_order: int = 8, tol: float = 1e-8, restart: int = 40,
                  max_iterations: int = 200, dense_max_nodes: int = 400,
                  normal_subtraction: str | None = "unit", extrapolate: bool = True,
-                 backend: str = "dense", fmm_eps: float = 1e-9, single_layer_rule: str = "vertex"):
+                 backend: str = "dense", fmm_eps: float = 1e-9, single_layer_rule: str = "vertex",
+                 warm_start_order: int = 2):
         if normal_subtraction not in ("lumped", "unit", None):
             raise ValueError(f"normal_subtraction must be 'lumped', 'unit' or None, got {normal_subtraction!r}")
         if backend not in ("dense", "fmm"):
@@ -231,7 +237,11 @@ class StokesSolver:
         self._mat = np.zeros((3 * n, 3 * n)) if (self.dense and lam != 1.0) else None
         self._V = np.zeros((3 * n, 6))
         self._w_prev = None
+        self._t_prev = None           # the call times of _w_prev's rows (None: legacy form)
         self.extrapolate = bool(extrapolate)
+        if int(warm_start_order) not in (0, 1, 2):
+            raise ValueError(f"warm_start_order must be 0, 1 or 2, got {warm_start_order!r}")
+        self.warm_start_order = int(warm_start_order) if self.extrapolate else 0
         self.last_iterations = 0      # GMRES iterations of the last velocity() call (0 for lambda = 1)
         self.last_residual = None     # set only when GMRES hit max_iterations
 
@@ -318,7 +328,7 @@ class StokesSolver:
             s += uinf
             return s
         rhs = (2.0 / (1.0 + lam)) * uinf + s / (4.0 * np.pi * (1.0 + lam))
-        return self._solve_second_kind(x, rhs)
+        return self._solve_second_kind(x, rhs, t)
 
     def compiled_single_layer(self):
         """The kernel groups of the lambda = 1 velocity for a compiled loop calling the kernels
@@ -339,44 +349,85 @@ class StokesSolver:
     # ------------------------------------------------------------------ warm start
     @property
     def warm_start(self):
-        """What the solver carries from one :meth:`velocity` call to the next: the last
-        second-kind solution, or the last two stacked (2, 3N), or None (cold, and always
-        None at lambda = 1).  A copy; give it back with :meth:`set_warm_start` to make the
-        next call repeat bitwise what it would have done (restarts, observers)."""
-        return None if self._w_prev is None else np.array(self._w_prev)
+        """What the solver carries from one :meth:`velocity` call to the next: None (cold,
+        and always None at lambda = 1), or a (k, 3N + 1) array, k <= 3: the last k
+        second-kind solutions, newest first, each followed by the time t of its call.  A
+        copy; give it back with :meth:`set_warm_start` to make the next call repeat bitwise
+        what it would have done (restarts, observers)."""
+        if self._w_prev is None:
+            return None
+        if self._t_prev is None:      # a legacy warm start restored as it was
+            return np.array(self._w_prev)
+        return np.column_stack([self._w_prev, self._t_prev])
 
     def set_warm_start(self, w, iterations: int | None = None) -> None:
         """Restore a warm start saved from :attr:`warm_start` (None: cold start), and
-        optionally the GMRES iteration count reported by :attr:`last_iterations`."""
-        self._w_prev = None if w is None else np.array(w, dtype=np.float64)
+        optionally the GMRES iteration count reported by :attr:`last_iterations`.  Also
+        accepted, from checkpoints written before the times were kept: the last solution
+        (3N,) or the last two stacked (2, 3N), extrapolated as then (equal steps)."""
+        self._w_prev = self._t_prev = None
+        if w is not None:
+            w = np.array(w, dtype=np.float64)
+            m3 = 3 * self.n_points
+            if w.ndim == 2 and w.shape[1] == m3 + 1:
+                self._w_prev, self._t_prev = np.ascontiguousarray(w[:, :m3]), w[:, m3].copy()
+            else:
+                self._w_prev = w
         if iterations is not None:
             self.last_iterations = int(iterations)
 
-    def _initial_guess(self, b):
-        """GMRES start: linear extrapolation 2 w_n - w_(n-1) of the last two solutions when
-        both are known (its error is O(dt^2) along a trajectory instead of O(dt): about half
-        the iterations in the runner, benchmarks/step.py), else the last solution, else b.
-        ``_w_prev`` holds the last solution, or the last two stacked (2, 3N); either form
-        round-trips through Model.solver_state / restore_solver_state."""
+    def _initial_guess(self, b, t: float = 0.0):
+        """GMRES start: the polynomial through the last ``warm_start_order + 1`` solutions at
+        distinct call times, evaluated at this call's time t (Lagrange form).  Along a
+        trajectory its error is O(dt^(order + 1)): at the default order 2 (quadratic) the
+        heaviest paper scene needs 1.8 Arnoldi steps per solve on average against 4.1 with
+        the linear extrapolation (docs/reports/performance.md section 9).  Fewer points when
+        fewer are known, when two calls shared a time (only the newer is kept, see
+        _remember) or when t lies outside [t_newest, t_newest + 4 (t_newest - t_next)]
+        (a jump, e.g. a new initial state: the last solution alone); b with no history."""
         wp = self._w_prev
         if wp is None:
             return b
         wp = np.asarray(wp, dtype=np.float64)
-        if wp.ndim == 2:
-            return 2.0 * wp[0] - wp[1] if self.extrapolate else wp[0].copy()
-        return wp.reshape(-1).copy()
+        if self._t_prev is None:       # legacy warm start: no times
+            if wp.ndim == 2:
+                return 2.0 * wp[0] - wp[1] if self.extrapolate else wp[0].copy()
+            return wp.reshape(-1).copy()
+        ts = self._t_prev
+        k = min(len(ts), self.warm_start_order + 1)
+        if k >= 2:
+            span = ts[0] - ts[1]
+            if not (span > 0.0 and 0.0 <= t - ts[0] <= 4.0 * span):
+                k = 1
+        if k == 1:
+            return wp[0].copy()
+        weights = [1.0] * k
+        for j in range(k):
+            for m in range(k):
+                if m != j:
+                    weights[j] *= (t - ts[m]) / (ts[j] - ts[m])
+        w0 = weights[0] * wp[0]
+        for j in range(1, k):
+            w0 += weights[j] * wp[j]
+        return w0
 
-    def _remember(self, w):
-        wp = self._w_prev
-        if wp is None or not self.extrapolate:
-            self._w_prev = w
+    def _remember(self, w, t: float = 0.0):
+        """Keep the solution of the call at time t (newest first, at most 3).  A call at the
+        time of the newest replaces it (a second solve at one time, e.g. Heun's corrector
+        after its predictor), so the kept times are strictly decreasing along a run."""
+        t = float(t)
+        if self._w_prev is None or self._t_prev is None or self.warm_start_order == 0:
+            self._w_prev, self._t_prev = w[None, :].copy(), np.array([t])
             return
-        wp = np.asarray(wp, dtype=np.float64)
-        last = wp[0] if wp.ndim == 2 else wp.reshape(-1)
-        self._w_prev = np.stack([w, last])
+        keep = 1 if t == self._t_prev[0] else 0
+        if t < self._t_prev[0]:      # time went back (a rerun from an earlier state)
+            keep = len(self._t_prev)
+        self._w_prev = np.vstack([w[None, :], self._w_prev[keep:2 + keep]])
+        self._t_prev = np.concatenate([[t], self._t_prev[keep:2 + keep]])
 
-    def _solve_second_kind(self, x, rhs):
-        """Solve u - kappa D[u] = rhs with normal-mode and rigid-mode Wielandt deflation."""
+    def _solve_second_kind(self, x, rhs, t: float = 0.0):
+        """Solve u - kappa D[u] = rhs with normal-mode and rigid-mode Wielandt deflation (t:
+        the time of the call, for the warm start)."""
         n = self.n_points
         kap = self.kappa
         a = self._a.reshape(-1)
@@ -409,7 +460,7 @@ class StokesSolver:
             return res
 
         b = rhs.reshape(-1)
-        w0 = self._initial_guess(b)
+        w0 = self._initial_guess(b, t)
         # GMRES in one compiled call
         if fmm:  # the FMM cannot be called from compiled code: Python GMRES, same algorithm
             w, its = gmres(matvec, b, w0, self.tol, self.restart, self.max_iterations)
@@ -423,7 +474,7 @@ class StokesSolver:
         if self.last_residual is not None and self.last_residual > self.tol:
             warnings.warn(f"StokesSolver: GMRES stopped after {its} iterations at relative residual "
                           f"{self.last_residual:.2e} > tol {self.tol:.1e}", RuntimeWarning, stacklevel=3)
-        self._remember(w)
+        self._remember(w, t)
         self.last_iterations = its
         u = np.empty_like(w)
         bk.remove_rigid_part(w, V, wts, kap / (1.0 + kap), u)   # w - kappa/(1+kappa) P w
