@@ -55,7 +55,9 @@ def _same_run(a, b):
     {},                                                     # bending cap, volume correction on
     {"time__volume_correction": False, "membrane__law": "neo-hookean"},
     {"time__max_dt": 0.002, "membrane__bending_modulus": 0.0},   # max_dt sets dt, no bending
-], ids=["default", "neo-hookean-no-correction", "max_dt-no-bending"])
+    {"flow__viscosity_ratio": 5.0},                         # dense second-kind solve, GMRES
+    {"flow__viscosity_ratio": 0.2, "time__volume_correction": False},
+], ids=["default", "neo-hookean-no-correction", "max_dt-no-bending", "lambda5", "lambda0.2-no-correction"])
 def test_compiled_loop_equals_python_loop_bitwise(over, tmp_path, monkeypatch):
     sc = _scene(**over)
     sa = _run(sc, tmp_path / "compiled", "compiled", monkeypatch)
@@ -107,12 +109,45 @@ def test_a_guard_stops_both_loops_alike(tmp_path, monkeypatch):
     assert np.array_equal(a["state"], b["state"]) and (a["t"], a["step"]) == (b["t"], b["step"])
 
 
+def test_matrix_free_second_kind_and_resume_at_lambda_5(tmp_path, monkeypatch):
+    # lambda 5 with the matrix-free double layer (dense_max_nodes 0), resumed half way: the
+    # warm start (three solutions and their times) goes through the checkpoint, so the
+    # resumed compiled run, and the Python loop resuming it, equal the uninterrupted one
+    from capsule_fem.stokes.solver import StokesSolver
+    monkeypatch.setattr(StokesSolver.__init__, "__kwdefaults__",
+                        {**StokesSolver.__init__.__kwdefaults__, "dense_max_nodes": 0})
+    sc = _scene(flow__viscosity_ratio=5.0)
+    assert not build_model(sc).solver.dense
+    _run(sc, tmp_path / "python", "python", monkeypatch)
+    _run(sc, tmp_path / "full", "compiled", monkeypatch)
+    _same_run(tmp_path / "full", tmp_path / "python")
+    _run(_scene(flow__viscosity_ratio=5.0, time__t_end=0.3), tmp_path / "resumed", "compiled", monkeypatch)
+    _run(sc, tmp_path / "resumed", "compiled", monkeypatch, resume=True)
+    _same_run(tmp_path / "full", tmp_path / "resumed")
+    _run(_scene(flow__viscosity_ratio=5.0, time__t_end=0.3), tmp_path / "mixed", "compiled", monkeypatch)
+    _run(sc, tmp_path / "mixed", "python", monkeypatch, resume=True)
+    _same_run(tmp_path / "full", tmp_path / "mixed")
+
+
+def test_gmres_at_max_iterations_is_repeated_in_python(tmp_path, monkeypatch):
+    # a GMRES solve that stops at max_iterations: the compiled loop hands the step to Python,
+    # which warns (RuntimeWarning, as the Python loop does) and takes it; results unchanged
+    from capsule_fem.stokes.solver import StokesSolver
+    monkeypatch.setattr(StokesSolver.__init__, "__kwdefaults__",
+                        {**StokesSolver.__init__.__kwdefaults__, "max_iterations": 2})
+    sc = _scene(flow__viscosity_ratio=5.0, time__t_end=0.1)
+    with pytest.warns(RuntimeWarning, match="GMRES stopped"):
+        _run(sc, tmp_path / "c", "compiled", monkeypatch)
+    with pytest.warns(RuntimeWarning, match="GMRES stopped"):
+        _run(sc, tmp_path / "p", "python", monkeypatch)
+    _same_run(tmp_path / "c", tmp_path / "p")
+
+
 @pytest.mark.parametrize("over,why", [
     ({"membrane__law": "tension", "membrane__bending_modulus": 0.0}, "drop"),
     ({"time__scheme": "rk2"}, "scheme"),
     ({"time__tolerance": 1e-3}, "error-controlled"),
-    ({"flow__viscosity_ratio": 5.0}, "Stokes solver"),
-    ({"flow__formulation": "single-layer-density"}, "Stokes solver"),
+    ({"flow__viscosity_ratio": 5.0, "flow__formulation": "single-layer-density"}, "Stokes solver"),
 ])
 def test_fallback_rule(over, why, monkeypatch):
     sc = _scene(**over)

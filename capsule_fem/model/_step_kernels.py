@@ -1,6 +1,6 @@
 """The compiled inner loop of capsule_fem.model.fast_step (private to :mod:`capsule_fem.model`,
 imported only when a compiled loop is built, so that importing the model does not import the
-membrane and Stokes kernels): fixed-rule AB2 steps of an elastic capsule at lambda = 1 from t
+membrane and Stokes kernels): fixed-rule AB2 steps of an elastic capsule (any lambda) from t
 to the next event, with the kernels the Python loop calls.
 """
 from __future__ import annotations
@@ -9,6 +9,7 @@ import hashlib
 import math
 import os
 
+import numpy as np
 from numba import njit
 from numba.core import caching as _caching
 
@@ -26,7 +27,8 @@ _PACKAGE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 _DEPENDENCIES = tuple(os.path.join(_PACKAGE, *p.split("/")) for p in (
     "model/_step_kernels.py", "model/_kernels.py", "membrane/_kernels.py", "membrane/_serial_kernels.py",
     "stokes/_kernels.py", "stokes/flows.py", "stepping/_kernels.py", "mesh/primitives.py"))
-_LOOP_FUNCTIONS = ("state_velocity_lambda1", "_unit_normals", "advance_ab2")
+_LOOP_FUNCTIONS = ("state_velocity", "_unit_normals", "advance_ab2", "_warm_guess", "_warm_remember",
+                   "_assemble", "_second_kind_velocity")
 
 
 def _dependency_stamp():
@@ -59,7 +61,7 @@ if not any(getattr(c, "__qualname__", "").endswith("_DependentLocator")
 
 # ---------------------------------------------------------------------------------------
 # The compiled inner loop (capsule_fem.model.fast_step): fixed-rule AB2 steps of an elastic
-# capsule at lambda = 1 from t to the next event, with the kernels the Python loop calls.
+# capsule (any lambda) from t to the next event, with the kernels the Python loop calls.
 # Every array operation below is written as the numpy expression of the Python path it
 # replaces (named in the comments), element by element in the same order, so the results are
 # bitwise those of the Python loop (tests/test_compiled_step.py).
@@ -78,10 +80,25 @@ from capsule_fem.stokes.compiled import (
     apply_gradient as _apply_gradient,
 )
 from capsule_fem.stokes.compiled import (
+    gmres_deflated as _gmres_deflated,
+)
+from capsule_fem.stokes.compiled import (
     nodal_geometry as _nodal_geometry,
 )
 from capsule_fem.stokes.compiled import (
+    normal_field as _normal_field,
+)
+from capsule_fem.stokes.compiled import (
+    remove_rigid_part as _remove_rigid_part,
+)
+from capsule_fem.stokes.compiled import (
+    rigid_modes as _rigid_modes,
+)
+from capsule_fem.stokes.compiled import (
     single_layer as _single_layer,
+)
+from capsule_fem.stokes.compiled import (
+    stresslet_matrix as _stresslet_matrix,
 )
 
 # advance_ab2 status codes
@@ -89,14 +106,103 @@ LANDED, MAX_STEPS, GUARD = 0, 1, 2
 
 
 @njit(cache=True, error_model="numpy")
-def state_velocity_lambda1(x, ca, membrane, stokes, volume_correction, work):
-    """Model.state_velocity of an elastic capsule at lambda = 1 into work[1] (u):
-    f = Membrane.force_density(x) / Ca; u = StokesSolver.velocity(x, f) =
-    S[f] / (8 pi) + L . x; u - (its volume flux) when ``volume_correction``.
+def _warm_guess(b, t, W, T, k, order, out):
+    """StokesSolver._initial_guess (the times-kept form) into ``out``: b without history,
+    else the Lagrange polynomial through the newest min(k, order + 1) rows of W at times T,
+    evaluated at t (the last row alone after a jump in time)."""
+    if k == 0:
+        for i in range(b.shape[0]):
+            out[i] = b[i]
+        return
+    kk = min(k, order + 1)
+    if kk >= 2:
+        span = T[0] - T[1]
+        ahead = t - T[0]
+        if not (span > 0.0 and 0.0 <= ahead and ahead <= 4.0 * span):
+            kk = 1
+    if kk == 1:
+        for i in range(b.shape[0]):
+            out[i] = W[0, i]
+        return
+    weights = np.ones(kk)
+    for j in range(kk):
+        for m in range(kk):
+            if m != j:
+                weights[j] *= (t - T[m]) / (T[j] - T[m])
+    for i in range(b.shape[0]):
+        acc = weights[0] * W[0, i]
+        for j in range(1, kk):
+            acc += weights[j] * W[j, i]
+        out[i] = acc
 
-    membrane: Membrane.kernel_arguments(); stokes: StokesSolver.compiled_single_layer();
-    work: (f, u, s, uinf, area) (N, 3) scratch."""
-    f, u, s, uinf, area = work
+
+@njit(cache=True, error_model="numpy")
+def _warm_remember(w, t, W, T, k, order):
+    """StokesSolver._remember: w (the solution of the call at t) becomes row 0; returns the
+    new row count (at most 3)."""
+    if k == 0 or order == 0:
+        W[0, :] = w
+        T[0] = t
+        return 1
+    keep = 1 if t == T[0] else 0
+    if t < T[0]:
+        keep = k
+    cnt = min(max(k - keep, 0), 2)
+    if keep == 0:
+        for r in range(cnt - 1, -1, -1):
+            W[r + 1, :] = W[r, :]
+            T[r + 1] = T[r]
+    W[0, :] = w
+    T[0] = t
+    return 1 + cnt
+
+
+@njit(cache=True, error_model="numpy")
+def _assemble(x, a, mat):
+    if mat is not None:           # the dense double-layer matrix (else matrix-free GMRES)
+        _stresslet_matrix(x, a, mat)
+
+
+@njit(cache=True, error_model="numpy")
+def _second_kind_velocity(x, t, f, s, uinf, rhs, second, mat, warm):
+    """StokesSolver.velocity at lambda != 1 (direct formulation, dense backend) into s (the
+    velocity, (N, 3)); returns the GMRES Arnoldi steps.  second: compiled_second_kind()
+    without its mat; warm: (W, T, counts, guess, sol) with counts[0] the rows of W in use."""
+    tri, w, a, groups, L, c_inf, c_s, kappa, c_und, nv3, V, ctl = second
+    tol, restart, max_iterations, order, unit = ctl
+    W, T, counts, guess, sol = warm[0], warm[1], warm[2], warm[3], warm[4]
+    n = x.shape[0]
+    n3 = 3 * n
+    _nodal_geometry(x, tri, w, a)            # StokesSolver._geometry
+    _apply_gradient(L, x, uinf)              # flow.velocity(x, t)
+    load, rule, near, skip = groups
+    _single_layer((x, tri, w, a), f, load, rule, near, skip, s)
+    for i in range(n):                       # rhs = c_inf u_inf + s / c_s
+        for k in range(3):
+            rhs[i, k] = c_inf * uinf[i, k] + s[i, k] / c_s
+    _normal_field(w, a, unit, nv3)           # StokesSolver._solve_second_kind (unit: True)
+    _rigid_modes(x, w, V)
+    op = (x, a, a.reshape(n3), nv3.reshape(n3), w, V, kappa)
+    _assemble(x, a, mat)
+    b = rhs.reshape(n3)
+    _warm_guess(b, t, W, T, counts[0], order, guess)
+    its = _gmres_deflated(op, mat, b, guess, tol, restart, max_iterations, sol)
+    counts[0] = _warm_remember(sol, t, W, T, counts[0], order)
+    _remove_rigid_part(sol, V, w, c_und, s.reshape(n3))
+    return its
+
+
+@njit(cache=True, error_model="numpy")
+def state_velocity(x, t, ca, membrane, stokes, second, mat, volume_correction, work, warm):
+    """Model.state_velocity of an elastic capsule into work[1] (u): f = Membrane.force_density(x)
+    / Ca; u = StokesSolver.velocity(x, f, t) -- at lambda = 1 (``second`` None) S[f] / (8 pi)
+    + L . x, else the deflated second-kind solve; u - (its volume flux) when
+    ``volume_correction``.  Returns the GMRES Arnoldi steps (0 at lambda = 1).
+
+    membrane: Membrane.kernel_arguments(); stokes: StokesSolver.compiled_single_layer() (or
+    None); second, mat, warm: see _second_kind_velocity; work: (f, u, s, uinf, area, rhs)
+    (N, 3) scratch."""
+    f, u, s, uinf, area, rhs = work
     ref, law, bending, loads = membrane
     _force_density(x, ref, law, bending, loads)
     density = loads[2]
@@ -105,22 +211,35 @@ def state_velocity_lambda1(x, ca, membrane, stokes, volume_correction, work):
         f[i, 0] = density[i, 0] / ca
         f[i, 1] = density[i, 1] / ca
         f[i, 2] = density[i, 2] / ca
-    tri, w, a, groups, L, scale = stokes
-    _nodal_geometry(x, tri, w, a)            # StokesSolver._geometry
-    _apply_gradient(L, x, uinf)              # flow.velocity(x, t)
-    load, rule, near, skip = groups
-    _single_layer((x, tri, w, a), f, load, rule, near, skip, s)
+    # Numba prunes a branch only on a test of an argument that is None: hence the nesting
+    if second is None:
+        if stokes is not None:
+            tri, w, a, groups, L, scale = stokes
+            _nodal_geometry(x, tri, w, a)            # StokesSolver._geometry
+            _apply_gradient(L, x, uinf)              # flow.velocity(x, t)
+            load, rule, near, skip = groups
+            _single_layer((x, tri, w, a), f, load, rule, near, skip, s)
+            if volume_correction:
+                for i in range(n):                   # s *= 1 / (8 pi); s += uinf
+                    s[i, 0] = s[i, 0] * scale + uinf[i, 0]
+                    s[i, 1] = s[i, 1] * scale + uinf[i, 1]
+                    s[i, 2] = s[i, 2] * scale + uinf[i, 2]
+                remove_volume_flux(x, tri, s, area, u)   # Model._remove_volume_flux
+            else:
+                for i in range(n):
+                    u[i, 0] = s[i, 0] * scale + uinf[i, 0]
+                    u[i, 1] = s[i, 1] * scale + uinf[i, 1]
+                    u[i, 2] = s[i, 2] * scale + uinf[i, 2]
+        return 0
+    its = _second_kind_velocity(x, t, f, s, uinf, rhs, second, mat, warm)
     if volume_correction:
-        for i in range(n):                   # s *= 1 / (8 pi); s += uinf
-            s[i, 0] = s[i, 0] * scale + uinf[i, 0]
-            s[i, 1] = s[i, 1] * scale + uinf[i, 1]
-            s[i, 2] = s[i, 2] * scale + uinf[i, 2]
-        remove_volume_flux(x, tri, s, area, u)   # Model._remove_volume_flux
+        remove_volume_flux(x, second[0], s, area, u)
     else:
         for i in range(n):
-            u[i, 0] = s[i, 0] * scale + uinf[i, 0]
-            u[i, 1] = s[i, 1] * scale + uinf[i, 1]
-            u[i, 2] = s[i, 2] * scale + uinf[i, 2]
+            u[i, 0] = s[i, 0]
+            u[i, 1] = s[i, 1]
+            u[i, 2] = s[i, 2]
+    return its
 
 
 @njit(cache=True, error_model="numpy")
@@ -138,7 +257,8 @@ def _unit_normals(x, tri, out):
 
 
 @njit(cache=True, error_model="numpy")
-def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, stokes, work):
+def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, stokes, second, mat, warm,
+                work):
     """Fixed-rule AB2 steps of Segment._step from (x, t) until a step lands on ``t_event``,
     t reaches ``t_stop``, ``max_steps`` steps were taken, or a guard trips.
 
@@ -153,12 +273,18 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
     evaluations, lands).  Status LANDED: the last step landed on t_event (``lands``) or t
     reached t_stop; MAX_STEPS; GUARD: a guard (Guards.check or the oscillation guard) would
     raise on the next step, which is NOT taken: x, t and the history are those before it
-    (the caller repeats it in Python, which raises the same error with its message)."""
+    (the caller repeats it in Python, which raises the same error with its message); also
+    when a GMRES solve of the step stopped at max_iterations (the Python step repeats it,
+    with its warning)."""
     ca, dt_factor, kb, bending_dt_factor, max_dt, volume_correction = rule
     tri, edges, V0, A0, max_dv, max_da, osc_ratio, osc_steps, n_old, n_new, vn, res = guard
     v_prev, dv_prev, dt_prev, have_dv, streak = hist
-    f, u, s, uinf, area, x_new, x_mid, dv, v = work
-    velocity_work = (f, u, s, uinf, area)
+    f, u, s, uinf, area, rhs, x_new, x_mid, dv, v = work
+    velocity_work = (f, u, s, uinf, area, rhs)
+    max_iterations = 0
+    if second is not None:
+        max_iterations = second[11][2]
+    W, T, counts, W_saved, T_saved = warm[0], warm[1], warm[2], warm[5], warm[6]
     n = x.shape[0]
     n3 = 3 * n
     _unit_normals(x, tri, n_old)
@@ -189,8 +315,17 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
             h = 0.5 * remaining
         else:
             h = dt
-        # AB2.step(model.state_velocity, x, t, h)
-        state_velocity_lambda1(x, ca, membrane, stokes, volume_correction, velocity_work)
+        # AB2.step(model.state_velocity, x, t, h); the solver's warm start kept for a step
+        # that is not taken
+        if second is not None:
+            W_saved[:, :] = W
+            T_saved[:] = T
+            counts[1] = counts[0]
+        its = state_velocity(x, t, ca, membrane, stokes, second, mat, volume_correction, velocity_work,
+                             warm)
+        if second is not None and its >= max_iterations:
+            status = GUARD
+            break
         for i in range(n):
             v[i, 0] = u[i, 0]
             v[i, 1] = u[i, 1]
@@ -201,7 +336,11 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
             for i in range(n):
                 for k in range(3):
                     x_mid[i, k] = x[i, k] + h * v[i, k]
-            state_velocity_lambda1(x_mid, ca, membrane, stokes, volume_correction, velocity_work)
+            its = state_velocity(x_mid, t + h, ca, membrane, stokes, second, mat, volume_correction,
+                                 velocity_work, warm)
+            if second is not None and its >= max_iterations:
+                status = GUARD
+                break
             hh = 0.5 * h
             for i in range(n):
                 for k in range(3):
@@ -265,4 +404,8 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
             status = LANDED
             lands = True
             break
+    if status == GUARD and second is not None:   # the step not taken: its warm start back
+        W[:, :] = W_saved
+        T[:] = T_saved
+        counts[0] = counts[1]
     return t, steps, h_last, status, dt_prev, have_dv, streak, evaluations, lands

@@ -1,11 +1,14 @@
-"""The compiled inner loop: fixed-rule AB2 steps of an elastic capsule at lambda = 1, from t
-to the next observer / checkpoint / progress event, in one Numba call.
+"""The compiled inner loop: fixed-rule AB2 steps of an elastic capsule, from t to the next
+observer / checkpoint / progress event, in one Numba call.
 
 What runs compiled (`capsule_fem.model._step_kernels.advance_ab2`), per step, exactly as the
 Python loop (capsule_fem.run.loop.Segment._step) does it: the time-step rule
 (``time_step``: dt_factor Ca l_min, the bending cap, max_dt) from the shortest edge, landing
 on the event time (``land_on_event``), the membrane loads / Ca (the fused membrane kernel),
-the single-layer Stokes velocity (the fused single-layer kernel), the volume-flux removal
+the Stokes velocity (at lambda = 1 the fused single-layer kernel; at lambda != 1 the same
+single layer as right-hand side, then the deflated second-kind solve by the compiled GMRES
+with the solver's warm start, extrapolated in time as StokesSolver._initial_guess does, held
+in the loop and handed back), the volume-flux removal
 when on, the AB2 update with its variable-step coefficients (Heun's first step when there is
 no history), the oscillation guard and the per-step guards of Guards.check (non-finite,
 degenerate, flipped and folded triangles, volume and area bounds).  Observers (and with them
@@ -13,8 +16,9 @@ the energy guard), checkpoints and progress stay in Python, at the event times, 
 
 Where it applies (:func:`unsupported`; anything else runs today's Python loop): an elastic
 capsule (law skalak or neo-hookean, not a drop); ``time.scheme = "ab2"``; the fixed rule
-(``time.tolerance = 0``); lambda = 1 with the default direct formulation, the dense backend
-and the "vertex" single-layer rule (:meth:`StokesSolver.compiled_single_layer` not None).
+(``time.tolerance = 0``); the default direct formulation, the dense backend and the "vertex"
+single-layer rule, any viscosity ratio (:meth:`StokesSolver.compiled_single_layer` or
+:meth:`~StokesSolver.compiled_second_kind` not None).
 ``CAPSULE_FEM_LOOP=python`` in the environment forces the Python loop everywhere
 (``compiled`` makes an unsupported scene an error instead of a fallback; ``auto``, the default,
 picks the compiled loop where it applies).
@@ -23,7 +27,10 @@ The results are bitwise those of the Python loop: the loop calls the same kernel
 the few numpy expressions between them (x + dt (b0 v + b1 v_prev), s / (8 pi) + u_inf, ...)
 element by element in numpy's order (tests/test_compiled_step.py compares the two).  A guard
 that trips stops the compiled loop before that step; the caller repeats the step in Python,
-which raises the error with today's message and last_good.npz.
+which raises the error with today's message and last_good.npz.  A GMRES solve that stops at
+``max_iterations`` is handled the same way (the Python step repeats it and warns), and so is a
+warm start restored from a checkpoint older than 0.3 (no call times; one Python step turns it
+into the current form).
 """
 from __future__ import annotations
 
@@ -55,9 +62,9 @@ def unsupported(scene, model) -> str | None:
         return f'time.scheme = "{scene.time.scheme}" (the compiled loop is AB2)'
     if float(scene.time.tolerance) > 0.0:
         return "error-controlled stepping (time.tolerance > 0)"
-    if model.solver.compiled_single_layer() is None:
-        return ("a Stokes solver other than the lambda = 1 single layer (lambda != 1, another "
-                "formulation or single-layer rule)")
+    if model.solver.compiled_single_layer() is None and model.solver.compiled_second_kind() is None:
+        return ("a Stokes solver other than the direct formulation with the dense backend and the "
+                "vertex single-layer rule (another formulation, single-layer rule or backend)")
     return None
 
 
@@ -82,8 +89,17 @@ class CompiledLoop:
         self._guard = self._guard_head + (self._n_old, self._n_new, np.empty((n, 3)),
                                           np.zeros(4, np.int64))
         self.membrane = model.membrane.kernel_arguments()
+        self.solver = model.solver
         self.stokes = model.solver.compiled_single_layer()
-        self.work = tuple(np.zeros((n, 3)) for _ in range(9))
+        self.second, self.mat = None, None
+        if self.stokes is None:           # lambda != 1: the groups without the matrix, which
+            second = model.solver.compiled_second_kind()   # may be None (matrix-free)
+            self.second, self.mat = second[:11] + second[12:], second[11]
+        self.work = tuple(np.zeros((n, 3)) for _ in range(10))
+        n3 = 3 * n
+        # the warm start: rows, times, (rows in use, rows saved), guess, solution, saved copies
+        self.warm = (np.zeros((3, n3)), np.zeros(3), np.zeros(2, np.int64), np.zeros(n3), np.zeros(n3),
+                     np.zeros((3, n3)), np.zeros(3))
         # the loop embeds parallel kernels: Numba's thread pool must be up before a cached
         # copy of it runs (loaded from the cache, nothing else starts it: a segfault otherwise)
         import numba
@@ -114,6 +130,8 @@ class CompiledLoop:
         lands, guard): ``guard`` True when the next step would trip a guard (not taken)."""
         v_prev, dt_prev, dv_prev, streak = integrator.loop_state()
         n = self.n
+        if self.second is not None and not self._load_warm_start():
+            return np.array(state), float(t), 0, 0.0, False, True   # a legacy warm start
         x = np.array(state, dtype=np.float64, order="C")
         vp = np.zeros((n, 3)) if v_prev is None else np.array(v_prev, dtype=np.float64, order="C")
         have_dv = dv_prev is not None
@@ -121,8 +139,34 @@ class CompiledLoop:
         hist = (vp, dvp, -1.0 if dt_prev is None else float(dt_prev), have_dv, int(streak))
         (t_new, steps, h, status, dt_new, have_dv, streak, evals,
          lands) = self._kernels.advance_ab2(x, float(t), float(t_event), float(t_stop), int(max_steps),
-                                  self.rule, self._guard, hist, self.membrane, self.stokes, self.work)
+                                            self.rule, self._guard, hist, self.membrane, self.stokes,
+                                            self.second, self.mat, self.warm, self.work)
+        if self.second is not None:
+            self._store_warm_start()
         if steps > 0 or v_prev is not None:
             integrator.set_loop_state(vp if dt_new > 0.0 else None, dt_new if dt_new > 0.0 else None,
                                       dvp if have_dv else None, streak, evals)
         return x, float(t_new), int(steps), float(h), bool(lands), status == self._kernels.GUARD
+
+    # the solver's warm start (StokesSolver._w_prev / _t_prev) in and out of the loop's arrays
+    def _load_warm_start(self) -> bool:
+        W, T, counts = self.warm[0], self.warm[1], self.warm[2]
+        s = self.solver
+        if s._w_prev is None:
+            counts[0] = 0
+            return True
+        if s._t_prev is None:
+            return False      # no call times (a checkpoint before 0.3): the Python step
+        k = len(s._t_prev)
+        W[:k] = s._w_prev
+        T[:k] = s._t_prev
+        counts[0] = k
+        return True
+
+    def _store_warm_start(self) -> None:
+        W, T, k = self.warm[0], self.warm[1], int(self.warm[2][0])
+        s = self.solver
+        if k == 0:
+            s._w_prev = s._t_prev = None
+        else:
+            s._w_prev, s._t_prev = W[:k].copy(), T[:k].copy()

@@ -346,6 +346,30 @@ class StokesSolver:
         return (self.triangles, self._w, self._a, self._single_layer_groups,
                 np.ascontiguousarray(self.flow.gradient(), dtype=np.float64), 1.0 / (8.0 * np.pi))
 
+    def compiled_second_kind(self):
+        """The groups of the lambda != 1 velocity for a compiled loop (``capsule_fem.stokes.compiled``):
+        ``(triangles, w, a, (load, rule, near, skip), L, c_inf, c_s, kappa, c_undeflate, nv,
+        V, mat, (tol, restart, max_iterations, warm_start_order, True))`` with the right-hand side
+        ``c_inf u_inf + s / c_s`` (c_inf = 2/(1+lambda), c_s = 4 pi (1+lambda)), the
+        undeflation scale c_undeflate = kappa/(1+kappa), this solver's work arrays (nodal
+        geometry w, a, unit normals nv (N, 3), rigid modes V, the dense matrix mat or None
+        for the matrix-free sum); the last True is normal_field's ``unit`` as a run-time bool
+        (a literal True makes Numba compile normal_field again, with other round-off); None
+        where :meth:`velocity` is not that solve (lambda = 1,
+        the fmm backend, another formulation or single-layer rule, a flow that is not L . x)."""
+        if (type(self) is not StokesSolver or self.viscosity_ratio == 1.0 or self.backend != "dense"
+                or self.single_layer_rule != "vertex"):
+            return None
+        from .flows import LinearFlow
+        if not isinstance(self.flow, LinearFlow) or type(self.flow).velocity is not LinearFlow.velocity:
+            return None
+        lam, kap = self.viscosity_ratio, self.kappa
+        return (self.triangles, self._w, self._a, self._single_layer_groups,
+                np.ascontiguousarray(self.flow.gradient(), dtype=np.float64),
+                2.0 / (1.0 + lam), 4.0 * np.pi * (1.0 + lam), kap, kap / (1.0 + kap),
+                np.empty((self.n_points, 3)), self._V, self._mat if self.dense else None,
+                (self.tol, self.restart, self.max_iterations, self.warm_start_order, True))
+
     # ------------------------------------------------------------------ warm start
     @property
     def warm_start(self):
