@@ -217,3 +217,47 @@ def test_no_tolerance_is_the_fixed_rule():
     assert s.time.tolerance == 0.0 and s.time.dt_factor == 0.02 and s.time.bending_dt_factor == 0.2
     with pytest.raises(Exception, match="tolerance"):
         parse_scene({"time": {"tolerance": 1e-5, "scheme": "rk2"}})
+
+
+def test_caps_scale_with_the_viscosity_ratio():
+    # viscosity_cap_scale: (1 + lambda) / 2 up to 1 (continuous there), 1 + 0.4 (lambda - 1)
+    # above, held from lambda 20 (the measured range, docs/reports/stability.md section 4);
+    # filled in only where the scene gives no cap, and never under the fixed rule
+    g = control.viscosity_cap_scale
+    assert g(1.0) == 1.0 and g(0.1) == pytest.approx(0.55) and g(5.0) == pytest.approx(2.6)
+    assert g(20.0) == g(1e4) == pytest.approx(8.6)
+    lams = np.geomspace(1e-3, 1e3, 61)
+    assert np.all(np.diff([g(x) for x in lams]) >= 0)
+    for lam in (0.01, 1.0, 5.0, 100.0):
+        sc = _scene(flow__viscosity_ratio=lam)
+        assert sc.time.dt_factor == pytest.approx(control.TOLERANCE_DT_FACTOR * g(lam), rel=1e-15)
+        assert sc.time.bending_dt_factor == pytest.approx(control.TOLERANCE_BENDING_DT_FACTOR * g(lam), rel=1e-15)
+    sc = _scene(flow__viscosity_ratio=5.0, time__dt_factor=0.05)
+    assert sc.time.dt_factor == 0.05 and sc.time.bending_dt_factor == pytest.approx(1.04)
+    sc = _scene(flow__viscosity_ratio=5.0, time__tolerance=0.0)
+    assert (sc.time.dt_factor, sc.time.bending_dt_factor) == (0.02, 0.2)
+
+
+def _cap_bound_run(tmp_path, name, **over):
+    """AR 2, level 2, Ca 0.2, kB 0, lambda 0.1 under a tolerance so loose that the shear cap
+    sets the steps: 600 rest-shape steps, records every 60 (checks/stability_map.py's trial)."""
+    from capsule_fem.mesh.shapes import spheroid
+    l_min = shortest_edge(spheroid(2.0, 2).points, spheroid(2.0, 2).triangles)
+    sc = _scene(capsule__mesh_level=2, membrane__bending_modulus=0.0, flow__viscosity_ratio=0.1,
+                time__tolerance=1.0, **over)
+    dt = sc.time.dt_factor * 0.2 * l_min
+    sc = _scene(capsule__mesh_level=2, membrane__bending_modulus=0.0, flow__viscosity_ratio=0.1,
+                time__tolerance=1.0, time__t_end=600 * dt, output__diagnostics_every=60 * dt,
+                output__checkpoint_every=0.0, **over)
+    return run(sc, tmp_path / name, quiet=True)
+
+
+def test_the_scaled_cap_is_stable_where_the_unscaled_one_is_not(tmp_path):
+    # Measured (docs/reports/stability.md section 4): at lambda = 0.1 the shear limit lies in
+    # [0.0673, 0.08) -- the lambda = 1 cap 0.08 is unstable there and the run stops with the
+    # oscillation guard; the scaled default, 0.08 x 0.55 = 0.044, has the margin of lambda = 1.
+    from capsule_fem.stepping.guards import InstabilityError
+    s = _cap_bound_run(tmp_path, "scaled")
+    assert s["step_limits"].get("shear", 0) > 300
+    with pytest.raises(InstabilityError, match="oscillation"):
+        _cap_bound_run(tmp_path, "unscaled", time__dt_factor=control.TOLERANCE_DT_FACTOR)

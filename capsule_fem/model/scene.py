@@ -428,6 +428,12 @@ class FlowSection(_Section):
         return _positive(v, 1e3 if info.field_name == "capillary_number" else 1e4)
 
 
+def _positive_tolerance(data: Any) -> bool:
+    """A time table whose tolerance is a number > 0 (error-controlled stepping)."""
+    return (isinstance(data, dict) and isinstance(data.get("tolerance"), (int, float))
+            and not isinstance(data.get("tolerance"), bool) and data["tolerance"] > 0)
+
+
 class TimeSection(_Section):
     LEFT_OUT_AT_DEFAULT = ("tolerance",)
 
@@ -477,7 +483,9 @@ class TimeSection(_Section):
         description="Error-controlled stepping when > 0: the bound on the estimated local error "
                     "of the node positions per unit time (AB3 - AB2 difference, largest over the "
                     "nodes), in units of a per 1/gammadot; dt_factor and bending_dt_factor then "
-                    "cap the step (stability) and default to 0.08 and 0.4. 0 = the fixed rule "
+                    "cap the step (stability) and default to 0.08 and 0.4 at viscosity_ratio 1, "
+                    "scaled with the viscosity ratio (x (1 + lambda) / 2 below 1, x (1 + 0.4 "
+                    "(lambda - 1)) above, held from lambda 20 on). 0 = the fixed rule "
                     "dt = dt_factor Ca l_min.",
         json_schema_extra={"allowed": "a finite number >= 0 (0 = fixed rule); needs scheme = \"ab2\""})
 
@@ -485,16 +493,12 @@ class TimeSection(_Section):
     @classmethod
     def _tolerance_caps(cls, data: Any) -> Any:
         """Under a tolerance, the stability caps not given default to the error-controlled
-        ones (capsule_fem.stepping.control); the resolved scene lists them, so a resume
-        reproduces the run."""
-        if isinstance(data, dict) and isinstance(data.get("tolerance"), (int, float)) \
-                and not isinstance(data.get("tolerance"), bool) and data["tolerance"] > 0:
-            from capsule_fem.stepping.control import (
-                TOLERANCE_BENDING_DT_FACTOR,
-                TOLERANCE_DT_FACTOR,
-            )
-            data = {"dt_factor": TOLERANCE_DT_FACTOR, "bending_dt_factor": TOLERANCE_BENDING_DT_FACTOR,
-                    **data}
+        ones at lambda = 1 (the scene fills them in first at its own lambda, see
+        Scene._tolerance_caps); the resolved scene lists them, so a resume reproduces the run."""
+        if _positive_tolerance(data):
+            from capsule_fem.stepping.control import tolerance_caps
+            dt_factor, bending_dt_factor = tolerance_caps(1.0)
+            data = {"dt_factor": dt_factor, "bending_dt_factor": bending_dt_factor, **data}
         return data
 
     @field_validator("tolerance")
@@ -579,6 +583,23 @@ class Scene(BaseModel):
     # the accuracy preset the scene was resolved with (None: none); private, so the
     # sections, scene_to_dict and everything that walks them are as without presets
     _accuracy: str | None = PrivateAttr(default=None)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _tolerance_caps(cls, data: Any) -> Any:
+        """Under a tolerance, the stability caps not given default to the error-controlled
+        ones at the scene's viscosity ratio (capsule_fem.stepping.control.tolerance_caps:
+        the explicit limits grow with lambda, and shrink below lambda = 1)."""
+        if not isinstance(data, dict) or not _positive_tolerance(data.get("time")):
+            return data
+        flow = data.get("flow")
+        lam = flow.get("viscosity_ratio", 1.0) if isinstance(flow, dict) else 1.0
+        if isinstance(lam, bool) or not isinstance(lam, (int, float)) or not (0.0 < lam < float("inf")):
+            return data      # the flow table's own check reports it
+        from capsule_fem.stepping.control import tolerance_caps
+        dt_factor, bending_dt_factor = tolerance_caps(float(lam))
+        return {**data, "time": {"dt_factor": dt_factor, "bending_dt_factor": bending_dt_factor,
+                                 **data["time"]}}
 
     @property
     def accuracy(self) -> str | None:
