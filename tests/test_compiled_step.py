@@ -57,7 +57,10 @@ def _same_run(a, b):
     {"time__max_dt": 0.002, "membrane__bending_modulus": 0.0},   # max_dt sets dt, no bending
     {"flow__viscosity_ratio": 5.0},                         # dense second-kind solve, GMRES
     {"flow__viscosity_ratio": 0.2, "time__volume_correction": False},
-], ids=["default", "neo-hookean-no-correction", "max_dt-no-bending", "lambda5", "lambda0.2-no-correction"])
+    {"time__tolerance": 1e-4},                              # error control, its caps
+    {"time__tolerance": 1e-5, "flow__viscosity_ratio": 5.0, "membrane__bending_modulus": 0.2},
+], ids=["default", "neo-hookean-no-correction", "max_dt-no-bending", "lambda5", "lambda0.2-no-correction",
+        "tolerance", "tolerance-lambda5"])
 def test_compiled_loop_equals_python_loop_bitwise(over, tmp_path, monkeypatch):
     sc = _scene(**over)
     sa = _run(sc, tmp_path / "compiled", "compiled", monkeypatch)
@@ -66,6 +69,7 @@ def test_compiled_loop_equals_python_loop_bitwise(over, tmp_path, monkeypatch):
     assert sa["steps"] == sb["steps"]
     assert sa["velocity_evaluations_this_segment"] == sb["velocity_evaluations_this_segment"]
     assert sa["final"] == sb["final"]
+    assert sa.get("step_limits") == sb.get("step_limits")
     # the events landed on the same times, which are the observer times themselves
     assert np.allclose(d["t"], np.arange(13) * 0.05, rtol=0, atol=1e-12)
 
@@ -146,7 +150,6 @@ def test_gmres_at_max_iterations_is_repeated_in_python(tmp_path, monkeypatch):
 @pytest.mark.parametrize("over,why", [
     ({"membrane__law": "tension", "membrane__bending_modulus": 0.0}, "drop"),
     ({"time__scheme": "rk2"}, "scheme"),
-    ({"time__tolerance": 1e-3}, "error-controlled"),
     ({"flow__viscosity_ratio": 5.0, "flow__formulation": "single-layer-density"}, "Stokes solver"),
 ])
 def test_fallback_rule(over, why, monkeypatch):

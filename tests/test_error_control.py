@@ -192,6 +192,10 @@ def test_steps_respect_the_stability_caps_and_ratio_limits(tmp_path, monkeypatch
         return orig(self, f, x, t, dt)
 
     monkeypatch.setattr(AB2, "step", spy)
+    # the Python loop, whose steps the spy sees (the compiled loop takes bitwise the same
+    # steps: tests/test_compiled_step.py)
+    from capsule_fem.run.loop import Segment
+    monkeypatch.setattr(Segment, "loop", "python")
     # a loose tolerance: the caps set most steps; kB = 0.2 so the bending cap is in play
     sc = _scene(time__tolerance=1e-2, membrane__bending_modulus=0.2)
     from capsule_fem.model.model import build_model

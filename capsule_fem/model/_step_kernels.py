@@ -74,7 +74,25 @@ from capsule_fem.stepping.compiled import (
     ab2_advance as _ab2_advance,
 )
 from capsule_fem.stepping.compiled import (
+    BENDING as _BENDING,
+)
+from capsule_fem.stepping.compiled import (
+    MAX_DT as _MAX_DT,
+)
+from capsule_fem.stepping.compiled import (
+    SHEAR as _SHEAR,
+)
+from capsule_fem.stepping.compiled import (
     guard_scan as _guard_scan,
+)
+from capsule_fem.stepping.compiled import (
+    land_in_equal_steps as _land_in_equal_steps,
+)
+from capsule_fem.stepping.compiled import (
+    propose_step as _propose_step,
+)
+from capsule_fem.stepping.compiled import (
+    second_difference_rows as _second_difference_rows,
 )
 from capsule_fem.stokes.compiled import (
     apply_gradient as _apply_gradient,
@@ -259,26 +277,32 @@ def _unit_normals(x, tri, out):
 @njit(cache=True, error_model="numpy")
 def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, stokes, second, mat, warm,
                 work):
-    """Fixed-rule AB2 steps of Segment._step from (x, t) until a step lands on ``t_event``,
-    t reaches ``t_stop``, ``max_steps`` steps were taken, or a guard trips.
+    """AB2 steps of Segment._step from (x, t) until a step lands on ``t_event``, t reaches
+    ``t_stop``, ``max_steps`` steps were taken, or a guard trips: the fixed rule, or with
+    tolerance > 0 the error controller (v_n first, control.propose_step, then
+    control.land_in_equal_steps; the controller's kernels themselves).
 
     x (N, 3): the state, advanced in place.  rule: (Ca, dt_factor, kB, bending_dt_factor,
-    max_dt, volume_correction), the time_step rule and the model.  guard: (tri, edges, V0,
+    max_dt, volume_correction, tolerance, (safety, grow, shrink, start_fraction)), the
+    time_step rule, the model and the controller.  guard: (tri, edges, V0,
     A0, max_volume_change, max_area_change, oscillation_ratio, oscillation_steps, n_old,
-    n_new, vn, res), Guards.check and the AB2 oscillation guard.  hist: (v_prev, dv_prev)
-    (N, 3), AB2's history (in/out).  work: (f, u, s, uinf, area, x_new, x_mid, dv, v)
+    n_new, vn, res), Guards.check and the AB2 oscillation guard.  hist: (v_prev, dv_prev,
+    dt_prev, have_dv_prev, streak, v_prev2, dt_prev2, limit_counts): AB2's history (arrays
+    in/out; v_prev2 and dt_prev2 <= 0 (none) only under a tolerance) and the count of the
+    steps each limit set (control.LIMIT_NAMES order; added to).  work: (f, u, s, uinf, area, x_new, x_mid, dv, v)
     (N, 3) scratch.  ``dt_prev`` <= 0 means no history (the first step is Heun's).
 
     Returns (t, steps, dt of the last step, status, dt_prev, have_dv_prev, streak,
-    evaluations, lands).  Status LANDED: the last step landed on t_event (``lands``) or t
+    evaluations, lands, dt_prev2).  Status LANDED: the last step landed on t_event (``lands``) or t
     reached t_stop; MAX_STEPS; GUARD: a guard (Guards.check or the oscillation guard) would
     raise on the next step, which is NOT taken: x, t and the history are those before it
     (the caller repeats it in Python, which raises the same error with its message); also
     when a GMRES solve of the step stopped at max_iterations (the Python step repeats it,
     with its warning)."""
-    ca, dt_factor, kb, bending_dt_factor, max_dt, volume_correction = rule
+    ca, dt_factor, kb, bending_dt_factor, max_dt, volume_correction, tolerance, controller = rule
+    safety, grow, shrink, start_fraction = controller
     tri, edges, V0, A0, max_dv, max_da, osc_ratio, osc_steps, n_old, n_new, vn, res = guard
-    v_prev, dv_prev, dt_prev, have_dv, streak = hist
+    v_prev, dv_prev, dt_prev, have_dv, streak, v_prev2, dt_prev2, limit_counts = hist
     f, u, s, uinf, area, rhs, x_new, x_mid, dv, v = work
     velocity_work = (f, u, s, uinf, area, rhs)
     max_iterations = 0
@@ -297,39 +321,63 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
         if not (t < t_stop):
             status = LANDED
             break
-        # time_step(l_min, Ca, dt_factor, kB, bending_dt_factor, max_dt)
+        # time_step(l_min, Ca, dt_factor, kB, bending_dt_factor, max_dt): the cap and its name
         l_min = shortest_edge(x, edges)
         dt = dt_factor * ca * l_min
+        cap_code = _SHEAR
         if kb > 0.0:
             bend = bending_dt_factor * ca * math.pow(l_min, 3.0) / kb
-            dt = min(dt, bend)
+            if bend < dt:
+                dt = bend
+                cap_code = _BENDING
         if 0.0 < max_dt < dt:
             dt = max_dt
-        # land_on_event(t, dt, t_event)
-        remaining = t_event - t
-        step_lands = False
-        if remaining <= dt * (1.0 + 1e-12):
-            h = remaining
-            step_lands = True
-        elif remaining < 2.0 * dt:
-            h = 0.5 * remaining
-        else:
-            h = dt
-        # AB2.step(model.state_velocity, x, t, h); the solver's warm start kept for a step
-        # that is not taken
+            cap_code = _MAX_DT
+        # the solver's warm start kept for a step that is not taken
         if second is not None:
             W_saved[:, :] = W
             T_saved[:] = T
             counts[1] = counts[0]
-        its = state_velocity(x, t, ca, membrane, stokes, second, mat, volume_correction, velocity_work,
-                             warm)
-        if second is not None and its >= max_iterations:
-            status = GUARD
-            break
-        for i in range(n):
-            v[i, 0] = u[i, 0]
-            v[i, 1] = u[i, 1]
-            v[i, 2] = u[i, 2]
+        code = cap_code
+        if tolerance > 0.0:
+            # AB2.velocity_at: v_n first; then propose_step and land_in_equal_steps
+            its = state_velocity(x, t, ca, membrane, stokes, second, mat, volume_correction,
+                                 velocity_work, warm)
+            if second is not None and its >= max_iterations:
+                status = GUARD
+                break
+            for i in range(n):
+                v[i, 0] = u[i, 0]
+                v[i, 1] = u[i, 1]
+                v[i, 2] = u[i, 2]
+            have_d2 = dt_prev2 > 0.0
+            d2_norm = 0.0
+            if have_d2:
+                d2_norm = _second_difference_rows(v, v_prev, v_prev2, dt_prev, dt_prev2)
+            h_proposed, code = _propose_step(dt, cap_code, d2_norm, have_d2, dt_prev, tolerance,
+                                             safety, grow, shrink, start_fraction)
+            h, step_lands = _land_in_equal_steps(t, h_proposed, t_event)
+        else:
+            # land_on_event(t, dt, t_event)
+            remaining = t_event - t
+            step_lands = False
+            if remaining <= dt * (1.0 + 1e-12):
+                h = remaining
+                step_lands = True
+            elif remaining < 2.0 * dt:
+                h = 0.5 * remaining
+            else:
+                h = dt
+            # AB2.step(model.state_velocity, x, t, h)
+            its = state_velocity(x, t, ca, membrane, stokes, second, mat, volume_correction,
+                                 velocity_work, warm)
+            if second is not None and its >= max_iterations:
+                status = GUARD
+                break
+            for i in range(n):
+                v[i, 0] = u[i, 0]
+                v[i, 1] = u[i, 1]
+                v[i, 2] = u[i, 2]
         new_have_dv = have_dv
         new_streak = streak
         if dt_prev <= 0.0:       # Heun: k2 = f(x + dt v); x + (0.5 dt) (v + k2)
@@ -380,7 +428,15 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
         if abs(vol / V0 - 1.0) > max_dv or abs(ar / A0 - 1.0) > max_da:
             status = GUARD
             break
-        # accept: the state, t, the history
+        # accept: the state, t, the history (under a tolerance v_prev2, dt_prev2 = v_prev,
+        # dt_prev first), the limit that set the step
+        if tolerance > 0.0:
+            if dt_prev > 0.0:
+                for i in range(n):
+                    for k in range(3):
+                        v_prev2[i, k] = v_prev[i, k]
+            dt_prev2 = dt_prev
+            limit_counts[code] += 1
         for i in range(n):
             for k in range(3):
                 x[i, k] = x_new[i, k]
@@ -408,4 +464,4 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
         W[:, :] = W_saved
         T[:] = T_saved
         counts[0] = counts[1]
-    return t, steps, h_last, status, dt_prev, have_dv, streak, evaluations, lands
+    return t, steps, h_last, status, dt_prev, have_dv, streak, evaluations, lands, dt_prev2

@@ -1,4 +1,4 @@
-"""The compiled inner loop: fixed-rule AB2 steps of an elastic capsule, from t to the next
+"""The compiled inner loop: AB2 steps of an elastic capsule, from t to the next
 observer / checkpoint / progress event, in one Numba call.
 
 What runs compiled (`capsule_fem.model._step_kernels.advance_ab2`), per step, exactly as the
@@ -15,8 +15,9 @@ degenerate, flipped and folded triangles, volume and area bounds).  Observers (a
 the energy guard), checkpoints and progress stay in Python, at the event times, as today.
 
 Where it applies (:func:`unsupported`; anything else runs today's Python loop): an elastic
-capsule (law skalak or neo-hookean, not a drop); ``time.scheme = "ab2"``; the fixed rule
-(``time.tolerance = 0``); the default direct formulation, the dense backend and the "vertex"
+capsule (law skalak or neo-hookean, not a drop); ``time.scheme = "ab2"``, with the fixed rule
+or error control (``time.tolerance > 0``: v_n first, then the controller's step and the
+landing in equal steps, by the kernels that capsule_fem.stepping.control calls); the default direct formulation, the dense backend and the "vertex"
 single-layer rule, any viscosity ratio (:meth:`StokesSolver.compiled_single_layer` or
 :meth:`~StokesSolver.compiled_second_kind` not None).
 ``CAPSULE_FEM_LOOP=python`` in the environment forces the Python loop everywhere
@@ -60,8 +61,6 @@ def unsupported(scene, model) -> str | None:
         return "a drop (membrane.law = \"tension\")"
     if scene.time.scheme != "ab2":
         return f'time.scheme = "{scene.time.scheme}" (the compiled loop is AB2)'
-    if float(scene.time.tolerance) > 0.0:
-        return "error-controlled stepping (time.tolerance > 0)"
     if model.solver.compiled_single_layer() is None and model.solver.compiled_second_kind() is None:
         return ("a Stokes solver other than the direct formulation with the dense backend and the "
                 "vertex single-layer rule (another formulation, single-layer rule or backend)")
@@ -77,8 +76,13 @@ class CompiledLoop:
         n = model.n_nodes
         tri = np.ascontiguousarray(model.triangles, dtype=np.int64)
         self.n = n
+        from capsule_fem.stepping import control
         self.rule = (float(model.capillary_number), float(sc.dt_factor), float(model.bending_modulus),
-                     float(sc.bending_dt_factor), float(sc.max_dt), bool(model.volume_correction))
+                     float(sc.bending_dt_factor), float(sc.max_dt), bool(model.volume_correction),
+                     float(sc.tolerance), (float(control.SAFETY), float(control.GROW),
+                                           float(control.SHRINK), float(control.START_FRACTION)))
+        self.limit_names = control.LIMIT_NAMES
+        self.limit_counts = np.zeros(len(control.LIMIT_NAMES), np.int64)
         from capsule_fem.stepping.compiled import OSCILLATION_RATIO, OSCILLATION_STEPS
         m = tri.shape[0]
         self._n_old, self._n_new = np.empty((m, 3)), np.empty((m, 3))
@@ -128,7 +132,7 @@ class CompiledLoop:
         `capsule_fem.model._step_kernels.advance_ab2`), the integrator's history taken over
         and handed back.  Returns (new state (a new array), t, steps, dt of the last step,
         lands, guard): ``guard`` True when the next step would trip a guard (not taken)."""
-        v_prev, dt_prev, dv_prev, streak = integrator.loop_state()
+        v_prev, dt_prev, dv_prev, streak, v_prev2, dt_prev2 = integrator.loop_state()
         n = self.n
         if self.second is not None and not self._load_warm_start():
             return np.array(state), float(t), 0, 0.0, False, True   # a legacy warm start
@@ -136,17 +140,25 @@ class CompiledLoop:
         vp = np.zeros((n, 3)) if v_prev is None else np.array(v_prev, dtype=np.float64, order="C")
         have_dv = dv_prev is not None
         dvp = np.array(dv_prev, dtype=np.float64, order="C") if have_dv else np.zeros((n, 3))
-        hist = (vp, dvp, -1.0 if dt_prev is None else float(dt_prev), have_dv, int(streak))
+        vp2 = np.zeros((n, 3)) if v_prev2 is None else np.array(v_prev2, dtype=np.float64, order="C")
+        self.limit_counts[:] = 0
+        hist = (vp, dvp, -1.0 if dt_prev is None else float(dt_prev), have_dv, int(streak),
+                vp2, -1.0 if dt_prev2 is None else float(dt_prev2), self.limit_counts)
         (t_new, steps, h, status, dt_new, have_dv, streak, evals,
-         lands) = self._kernels.advance_ab2(x, float(t), float(t_event), float(t_stop), int(max_steps),
-                                            self.rule, self._guard, hist, self.membrane, self.stokes,
-                                            self.second, self.mat, self.warm, self.work)
+         lands, dt_new2) = self._kernels.advance_ab2(x, float(t), float(t_event), float(t_stop), int(max_steps),
+                                                     self.rule, self._guard, hist, self.membrane, self.stokes,
+                                                     self.second, self.mat, self.warm, self.work)
         if self.second is not None:
             self._store_warm_start()
         if steps > 0 or v_prev is not None:
             integrator.set_loop_state(vp if dt_new > 0.0 else None, dt_new if dt_new > 0.0 else None,
-                                      dvp if have_dv else None, streak, evals)
+                                      dvp if have_dv else None, streak, evals,
+                                      vp2 if dt_new2 > 0.0 else None, dt_new2 if dt_new2 > 0.0 else None)
         return x, float(t_new), int(steps), float(h), bool(lands), status == self._kernels.GUARD
+
+    def limits_taken(self) -> dict:
+        """What set the steps of the last :meth:`advance` (error control), by limit name."""
+        return {name: int(c) for name, c in zip(self.limit_names, self.limit_counts) if c}
 
     # the solver's warm start (StokesSolver._w_prev / _t_prev) in and out of the loop's arrays
     def _load_warm_start(self) -> bool:

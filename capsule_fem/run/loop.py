@@ -6,8 +6,8 @@ dt is the error controller's (capsule_fem.stepping.control), capped by the same 
 limits, and the distance to the next observer time is split into equal steps.  A failing step saves the state
 before it as ``last_good.npz``; a failing observer saves the last recorded state.
 
-Where it applies (capsule_fem.model.fast_step: an elastic capsule, AB2, the fixed rule,
-lambda = 1 single layer), the steps between two events run in one compiled call
+Where it applies (capsule_fem.model.fast_step: an elastic capsule, AB2 with the fixed rule or
+error control, the direct formulation with the dense backend, any lambda), the steps between two events run in one compiled call
 (:class:`~capsule_fem.model.fast_step.CompiledLoop`) with bitwise the results of
 :meth:`Segment._step`; Python then fires the observers as before.  ``CAPSULE_FEM_LOOP=python``
 (or ``Segment.loop = "python"``) forces the Python loop.
@@ -247,6 +247,8 @@ class Segment:
         w0 = time.perf_counter()
         state, t, steps, h, lands, guard = self.compiled.advance(self.state, self.t, t_ev, t_stop,
                                                                  self._chunk, self.integ)
+        for name, count in self.compiled.limits_taken().items():
+            self.limits[name] = self.limits.get(name, 0) + count
         if steps:
             self.state, self.t, self.step, self.dt = state, t, self.step + steps, h
             self._mirror()

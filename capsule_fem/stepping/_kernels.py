@@ -133,3 +133,73 @@ def ab2_advance(x, v, v_prev, dt, b0, b1, x_new, dv):
         dmax = max(dmax, abs(d))
         vmax = max(vmax, abs(v[i]))
     return dmax, vmax
+
+
+# ---------------------------------------------------------------------------------------
+# The error controller of capsule_fem.stepping.control, as kernels that the Python loop
+# (through control's functions) and the compiled loop (model.fast_step) both call, so the two
+# choose bitwise the same steps.  Step codes: control.LIMIT_NAMES[code].
+# ---------------------------------------------------------------------------------------
+TOLERANCE, GROWTH, SHRINK, START, SHEAR, BENDING, MAX_DT = 0, 1, 2, 3, 4, 5, 6
+
+
+@njit(cache=True)
+def second_difference_rows(v, v1, v2, h1, h2):
+    """max over the rows of |d2|, d2 = [(v - v1) / h1 - (v1 - v2) / h2] / (h1 + h2), for
+    (rows, 3) arrays (the row norm summed in component order); NaN if any row is NaN."""
+    best = 0.0
+    for i in range(v.shape[0]):
+        s = 0.0
+        for k in range(v.shape[1]):
+            d = ((v[i, k] - v1[i, k]) / h1 - (v1[i, k] - v2[i, k]) / h2) / (h1 + h2)
+            s += d * d
+        r = math.sqrt(s)
+        if r != r:
+            return r
+        if r > best:
+            best = r
+    return best
+
+
+@njit(cache=True)
+def error_step(d2_norm, h1, tolerance, safety):
+    """control.error_step: the largest h with est(h) / h <= safety tolerance."""
+    if d2_norm <= 0.0 or not math.isfinite(d2_norm):
+        return math.inf if d2_norm == 0.0 else 0.0
+    b = 0.5 * h1
+    c = safety * tolerance / d2_norm
+    return 2.0 * c / (b + math.sqrt(b * b + 4.0 * c / 3.0))
+
+
+@njit(cache=True)
+def propose_step(cap, cap_code, d2_norm, have_d2, h_prev, tolerance, safety, grow, shrink, start_fraction):
+    """control.propose_step with codes: (h, code); h_prev <= 0 means no previous step."""
+    if h_prev <= 0.0:
+        h = start_fraction * cap
+        code = START
+    elif not have_d2:
+        h = min(h_prev, grow * h_prev)
+        code = START
+    else:
+        h = error_step(d2_norm, h_prev, tolerance, safety)
+        code = TOLERANCE
+        if h > grow * h_prev:
+            h = grow * h_prev
+            code = GROWTH
+        elif h < shrink * h_prev:
+            h = shrink * h_prev
+            code = SHRINK
+    if cap <= h:
+        h = cap
+        code = cap_code
+    return h, code
+
+
+@njit(cache=True)
+def land_in_equal_steps(t, h, t_event):
+    """control.land_in_equal_steps: (dt_used, lands)."""
+    remaining = t_event - t
+    if remaining <= h * (1.0 + 1e-12):
+        return remaining, True
+    n = math.ceil(remaining / h * (1.0 - 1e-12))
+    return remaining / n, False

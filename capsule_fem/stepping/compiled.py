@@ -1,29 +1,42 @@
 """Public handles on the per-step kernels of this subpackage, for compiled inner loops built
 in higher layers (capsule_fem.model.fast_step): the guards' fused scan and its result codes,
-the AB2 combination and the oscillation guard's constants.  The Python loop uses the same
+the AB2 combination, the oscillation guard's constants and the error controller's kernels
+(step proposal, landing, the second difference; the functions of :mod:`.control` call them).  The Python loop uses the same
 kernels (Guards.check, AB2._advance), so a compiled loop calling these does the same
 arithmetic."""
 from __future__ import annotations
 
 from ._kernels import (
+           BENDING,
            DEGENERATE,
            FLIPPED,
            FOLDED,
            NON_FINITE,
+           MAX_DT,
            OK,
+           SHEAR,
            ab2_advance,
            guard_scan,
+           land_in_equal_steps,
+           propose_step,
+           second_difference_rows,
 )
 from .guards import OSCILLATION_RATIO, OSCILLATION_STEPS
 
 __all__ = [
+           "BENDING",
            "DEGENERATE",
            "FLIPPED",
            "FOLDED",
            "NON_FINITE",
+           "MAX_DT",
            "OK",
            "OSCILLATION_RATIO",
            "OSCILLATION_STEPS",
+           "SHEAR",
            "ab2_advance",
            "guard_scan",
+           "land_in_equal_steps",
+           "propose_step",
+           "second_difference_rows",
 ]

@@ -58,14 +58,16 @@ checkpoint holds; a resumed run is bit-identical to an uninterrupted one.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-__all__ = ["SAFETY", "GROW", "SHRINK", "START_FRACTION", "TOLERANCE_DT_FACTOR",
+from . import _kernels as _k
+
+__all__ = ["LIMIT_NAMES", "SAFETY", "GROW", "SHRINK", "START_FRACTION", "TOLERANCE_DT_FACTOR",
            "TOLERANCE_BENDING_DT_FACTOR", "viscosity_cap_scale", "tolerance_caps", "second_difference_norm", "error_estimate",
            "error_step", "propose_step", "land_in_equal_steps"]
 
+# what set a step, by the controller kernels' codes (stepping._kernels: TOLERANCE = 0, ...)
+LIMIT_NAMES = ("tolerance", "growth", "shrink", "start", "shear", "bending", "max_dt")
 SAFETY = 0.8
 GROW = 2.0
 SHRINK = 0.5
@@ -108,7 +110,12 @@ def tolerance_caps(viscosity_ratio: float = 1.0) -> tuple[float, float]:
 
 
 def second_difference_norm(v, v1, v2, h1: float, h2: float) -> float:
-    """max over rows of |d2|, d2 = [(v - v1) / h1 - (v1 - v2) / h2] / (h1 + h2)."""
+    """max over rows of |d2|, d2 = [(v - v1) / h1 - (v1 - v2) / h2] / (h1 + h2) (a compiled
+    sum for (rows, 3) float arrays, the one the compiled loop calls; numpy otherwise)."""
+    arrays = [np.asarray(a) for a in (v, v1, v2)]
+    if all(a.ndim == 2 and a.shape == arrays[0].shape and a.dtype == np.float64 for a in arrays):
+        return float(_k.second_difference_rows(*(np.ascontiguousarray(a) for a in arrays),
+                                               float(h1), float(h2)))
     d2 = ((v - v1) / h1 - (v1 - v2) / h2) / (h1 + h2)
     d2 = np.asarray(d2, dtype=np.float64)
     if d2.ndim >= 2:
@@ -124,36 +131,21 @@ def error_estimate(d2_norm: float, h: float, h1: float) -> float:
 
 def error_step(d2_norm: float, h1: float, tolerance: float, safety: float = SAFETY) -> float:
     """The largest h with error_estimate(d2_norm, h, h1) / h <= safety * tolerance."""
-    if d2_norm <= 0.0 or not math.isfinite(d2_norm):
-        return math.inf if d2_norm == 0.0 else 0.0
-    b = 0.5 * h1
-    c = safety * tolerance / d2_norm
-    return 2.0 * c / (b + math.sqrt(b * b + 4.0 * c / 3.0))
+    return float(_k.error_step(float(d2_norm), float(h1), float(tolerance), float(safety)))
 
 
 def propose_step(cap: float, cap_limit: str, d2_norm: float | None, h_prev: float | None,
                  tolerance: float) -> tuple[float, str]:
     """(h, what set it): "tolerance", "growth" / "shrink" (the ratio limits), "start", or the
     cap's own name ("shear", "bending", "max_dt")."""
-    if h_prev is None or h_prev <= 0.0:
-        h, limit = START_FRACTION * cap, "start"
-    elif d2_norm is None:
-        h, limit = min(h_prev, GROW * h_prev), "start"
-    else:
-        h, limit = error_step(d2_norm, h_prev, tolerance), "tolerance"
-        if h > GROW * h_prev:
-            h, limit = GROW * h_prev, "growth"
-        elif h < SHRINK * h_prev:
-            h, limit = SHRINK * h_prev, "shrink"
-    if cap <= h:
-        h, limit = cap, cap_limit
-    return h, limit
+    h, code = _k.propose_step(float(cap), LIMIT_NAMES.index(cap_limit),
+                              0.0 if d2_norm is None else float(d2_norm), d2_norm is not None,
+                              -1.0 if h_prev is None else float(h_prev), float(tolerance),
+                              SAFETY, GROW, SHRINK, START_FRACTION)
+    return float(h), LIMIT_NAMES[code]
 
 
 def land_in_equal_steps(t: float, h: float, t_event: float) -> tuple[float, bool]:
     """``(dt_used, lands)``: the distance to ``t_event`` in equal steps no longer than h."""
-    remaining = t_event - t
-    if remaining <= h * (1.0 + 1e-12):
-        return remaining, True
-    n = math.ceil(remaining / h * (1.0 - 1e-12))
-    return remaining / n, False
+    dt, lands = _k.land_in_equal_steps(float(t), float(h), float(t_event))
+    return float(dt), bool(lands)

@@ -184,16 +184,20 @@ class AB2(Integrator):
 
     # ------------------------------------------------ compiled loops (model.fast_step)
     def loop_state(self) -> tuple:
-        """(v_prev, dt_prev, dv_prev, streak) for a compiled loop that continues this
-        integrator: the history (None, None before the first step), the oscillation guard's
-        last velocity change (None when unknown) and its streak."""
-        return self.v_prev, self.dt_prev, self._dv_prev, self._streak
+        """(v_prev, dt_prev, dv_prev, streak, v_prev2, dt_prev2) for a compiled loop that
+        continues this integrator: the history (None, None before the first step), the
+        oscillation guard's last velocity change (None when unknown) and its streak, and the
+        error controller's older history (None without error control or before it is known)."""
+        return self.v_prev, self.dt_prev, self._dv_prev, self._streak, self.v_prev2, self.dt_prev2
 
-    def set_loop_state(self, v_prev, dt_prev, dv_prev, streak: int, evaluations: int) -> None:
+    def set_loop_state(self, v_prev, dt_prev, dv_prev, streak: int, evaluations: int,
+                       v_prev2=None, dt_prev2=None) -> None:
         """Take over the state a compiled loop reached (the arrays as given, not copied) and
         add its velocity evaluations; the loop did exactly the steps :meth:`step` would have."""
-        if self.error_control:
-            raise ValueError("the compiled loop covers the fixed rule only (no error control)")
+        if not self.error_control and v_prev2 is not None:
+            raise ValueError("v_prev2 is the error controller's history (error_control is off)")
+        self.v_prev2 = v_prev2
+        self.dt_prev2 = None if dt_prev2 is None else float(dt_prev2)
         self.v_prev = v_prev
         self.dt_prev = None if dt_prev is None else float(dt_prev)
         self._dv_prev = dv_prev
