@@ -2,7 +2,7 @@
 Python loop, in the same process, on the demo scene.
 
 Run:  .venv/bin/python benchmarks/compiled_step.py [--t-end=2] [--repeats=3] [--threads=1,2]
-      [--level=2] [--set KEY=VALUE ...]
+      [--level=2] [--set KEY=VALUE ...] [--scene FILE]
 
 Scene: examples/prolate_shear.toml with the settings of examples/demo.py (diagnostics every
 0.05, VTK every 0.5, checkpoint every 5; AR 2 prolate, Skalak C = 10, kB = 0.02, lambda = 1,
@@ -40,28 +40,29 @@ def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def first_call_seconds(sets) -> float:
+def first_call_seconds(sets, scene=SCENE) -> float:
     """Wall seconds of building the compiled loop and its first (one-step) call."""
     from capsule_fem.model.fast_step import CompiledLoop
     from capsule_fem.model.model import build_model
     from capsule_fem.model.scene import load_scene
     from capsule_fem.stepping.guards import Guards
     from capsule_fem.stepping.integrators import make_integrator
-    sc = load_scene(SCENE, sets)
+    sc = load_scene(scene, sets)
     model = build_model(sc)
     guards = Guards(model.triangles, 1.0, 1.0, max_volume_change=1e9, max_area_change=1e9)
     t0 = time.perf_counter()
     loop = CompiledLoop.build(sc, model, guards, "compiled")
-    loop.advance(model.initial_state(), 0.0, 1.0, 1.0, 1, make_integrator("ab2"))
+    loop.advance(model.initial_state(), 0.0, 1.0, 1.0, 1,
+                 make_integrator("ab2", error_control=sc.time.tolerance > 0))
     return time.perf_counter() - t0
 
 
-def one_run(loop: str, sets, out: Path) -> tuple[float, int, str, float]:
+def one_run(loop: str, sets, out: Path, scene=SCENE) -> tuple[float, int, str, float]:
     from capsule_fem.model.scene import load_scene
     from capsule_fem.run.loop import Segment
     from capsule_fem.run.runner import run
     Segment.loop = loop
-    sc = load_scene(SCENE, sets)
+    sc = load_scene(scene, sets)
     c0 = time.process_time()
     try:
         s = run(sc, out, force=True, quiet=True)
@@ -79,24 +80,27 @@ def main(argv=None) -> int:
     ap.add_argument("--level", type=int, default=2)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--json", default=None, help="write the results here")
+    ap.add_argument("--scene", default=str(SCENE),
+                    help="scene file (default examples/prolate_shear.toml, the demo's)")
     args = ap.parse_args(argv)
+    scene = Path(args.scene)
     import numba
     sets = DEMO + [f"time.t_end={args.t_end}", f"capsule.mesh_level={args.level}"] + args.set
-    print(f"scene {SCENE.name} {' '.join(sets)}")
-    print(f"compiled loop: build + first call (compile or cache load) {first_call_seconds(sets):.2f} s")
+    print(f"scene {scene.name} {' '.join(sets)}")
+    print(f"compiled loop: build + first call (compile or cache load) {first_call_seconds(sets, scene):.2f} s")
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for nt in [int(x) for x in args.threads.split(",")]:
             numba.set_num_threads(nt)
             w0 = time.perf_counter()
-            one_run("compiled", sets, tmp / "warm_c")
-            one_run("python", sets, tmp / "warm_p")
+            one_run("compiled", sets, tmp / "warm_c", scene)
+            one_run("python", sets, tmp / "warm_p", scene)
             print(f"threads {nt}: warm-up runs {time.perf_counter() - w0:.1f} s")
             comp, pyth, ratio, cc, cp, cratio = [], [], [], [], [], []
             for _ in range(args.repeats):
-                wc, nc, hc, uc = one_run("compiled", sets, tmp / "c")
-                wp, npy, hp, up = one_run("python", sets, tmp / "p")
+                wc, nc, hc, uc = one_run("compiled", sets, tmp / "c", scene)
+                wp, npy, hp, up = one_run("python", sets, tmp / "p", scene)
                 cc.append(uc)
                 cp.append(up)
                 cratio.append(up / uc)

@@ -20,6 +20,7 @@
   (pid N)", exit 2, whatever its options; the lock goes with the holder's death.
 """
 import errno
+import fnmatch
 import os
 import signal
 import subprocess
@@ -30,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from capsule_fem.rundir.atomic import TEMPORARY_GLOB
 from capsule_fem.rundir.checkpoint import PAUSE_ENV, load_checkpoint
 from capsule_fem.cli.main import main
 from capsule_fem.rundir.diagnostics import read_diagnostics
@@ -143,9 +145,11 @@ def _kill_trial(scene_file, ref, out: Path, rng, mode: str) -> str:
     if (out / "scene.toml").is_file():
         rc = main(["run", str(scene_file), "--out", str(out), "--quiet", "--resume"])
     else:
-        # killed during start-up, before the run wrote anything (at most an empty
-        # directory and its lock): nothing to resume, a plain run starts it
-        assert not out.exists() or {p.name for p in out.iterdir()} <= {".lock"}, list(out.iterdir())
+        # killed during start-up, before the run wrote anything (at most an empty directory,
+        # its lock, and the temporary of the scene.toml write it was killed in, which the
+        # next run removes): nothing to resume, a plain run starts it
+        left = {p.name for p in out.iterdir()} if out.exists() else set()
+        assert all(n == ".lock" or fnmatch.fnmatch(n, TEMPORARY_GLOB) for n in left), left
         notes.append("nothing written yet: started without --resume")
         rc = main(["run", str(scene_file), "--out", str(out), "--quiet"])
     assert rc == 0, notes

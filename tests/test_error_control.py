@@ -225,7 +225,7 @@ def test_no_tolerance_is_the_fixed_rule():
 
 def test_caps_scale_with_the_viscosity_ratio():
     # viscosity_cap_scale: (1 + lambda) / 2 up to 1 (continuous there), 1 + 0.4 (lambda - 1)
-    # above, held from lambda 20 (the measured range, docs/reports/stability.md section 4);
+    # above, held from lambda 20 (the measured range, docs/reports/stability.md section 4b);
     # filled in only where the scene gives no cap, and never under the fixed rule
     g = control.viscosity_cap_scale
     assert g(1.0) == 1.0 and g(0.1) == pytest.approx(0.55) and g(5.0) == pytest.approx(2.6)
@@ -257,7 +257,7 @@ def _cap_bound_run(tmp_path, name, **over):
 
 
 def test_the_scaled_cap_is_stable_where_the_unscaled_one_is_not(tmp_path):
-    # Measured (docs/reports/stability.md section 4): at lambda = 0.1 the shear limit lies in
+    # Measured (docs/reports/stability.md section 4b): at lambda = 0.1 the shear limit lies in
     # [0.0673, 0.08) -- the lambda = 1 cap 0.08 is unstable there and the run stops with the
     # oscillation guard; the scaled default, 0.08 x 0.55 = 0.044, has the margin of lambda = 1.
     from capsule_fem.stepping.guards import InstabilityError

@@ -78,7 +78,7 @@ START_FRACTION = 0.25
 # level 2, [0.67, 0.8) at level 3, [0.57, 0.67) at level 4)
 TOLERANCE_DT_FACTOR = 0.08
 TOLERANCE_BENDING_DT_FACTOR = 0.4
-# the lambda range over which viscosity_cap_scale was measured (stability.md section 4)
+# the lambda range over which viscosity_cap_scale was measured (stability.md section 4b)
 _SCALE_MEASURED_UP_TO = 20.0
 
 
@@ -88,13 +88,13 @@ def viscosity_cap_scale(viscosity_ratio: float) -> float:
     A membrane mode of wavenumber k on a flat interface between viscosities mu and lambda mu
     relaxes at a rate ~ 1 / (mu (1 + lambda) k) (the traction jump drives both fluids), so the
     explicit limits of AB2 scale as (1 + lambda) / 2 relative to lambda = 1.  Measured
-    (docs/reports/stability.md section 4, AR 2, Ca 0.2, level 2; lambda 5 also at level 3):
+    (docs/reports/stability.md section 4b, AR 2, Ca 0.2, level 2; lambda 5 also at level 3):
     the shear limit is 0.50x (lambda 0.01 and 0.1), 1.67x (3), 2.37x (5), 8.0x (20) the
-    lambda = 1 one and the bending limit 0.50x, 0.60x, 2.0x, 2.8x, >= 8x.  The factor is
+    lambda = 1 one and the bending limit 0.50x, 0.60x, 2.0x, 2.83x, >= 8x.  The factor is
     (1 + lambda) / 2 for lambda <= 1 (a smaller cap: at lambda 0.1 the unscaled 0.08 is
     itself unstable) and 1 + 0.4 (lambda - 1) above, a little under the measured shear ratios
-    so that the margin to the measured limit stays that of lambda = 1 (1.5-1.7), held at its
-    value at lambda = 20, the largest measured."""
+    so that the margin to the measured limit stays that of lambda = 1 (shear 1.5-1.7, bending
+    1.9-2.2), held at its value at lambda = 20, the largest measured."""
     lam = float(viscosity_ratio)
     if lam <= 1.0:
         return 0.5 * (1.0 + lam)
