@@ -434,13 +434,35 @@ def test_quadratic_warm_start_needs_fewer_arnoldi_steps_on_a_trajectory():
     assert np.abs(results[2] - results[1]).max() < 1e-6 * np.abs(results[1]).max()
 
 
-def test_dense_and_matrix_free_double_layer_agree():
-    # Two code paths of the same operator: round-off (GMRES tol 1e-12).
+def test_dense_pair_weights_and_matrix_free_double_layer_agree():
+    # Three code paths of the same operator (the dense matrix, the pair weights, the plain
+    # matrix-free sum): round-off (GMRES tol 1e-12).
     m = spheroid(2.0, 2)
     f = np.random.default_rng(8).normal(size=m.points.shape)
     u_dense = StokesSolver(m, 0.2, tol=1e-12).velocity(m.points, f)
-    u_free = StokesSolver(m, 0.2, tol=1e-12, dense_max_nodes=0).velocity(m.points, f)
-    assert np.abs(u_dense - u_free).max() < 1e-10 * np.abs(u_dense).max()
+    s_weights = StokesSolver(m, 0.2, tol=1e-12, dense_max_nodes=0)
+    assert s_weights.pair_weights and s_weights._mat.shape == (162, 162)
+    u_weights = s_weights.velocity(m.points, f)
+    s_free = StokesSolver(m, 0.2, tol=1e-12, dense_max_nodes=0, pair_weights_max_nodes=0)
+    assert not s_free.pair_weights and s_free._mat is None
+    u_free = s_free.velocity(m.points, f)
+    for u in (u_weights, u_free):
+        assert np.abs(u_dense - u).max() < 1e-10 * np.abs(u_dense).max()
+
+
+def test_pair_weights_give_the_stresslet_sum():
+    # K[q] through G (stresslet_weights, then the sum without roots) against the direct sum:
+    # the same terms in another order, so round-off (1e-13 of the largest term's sum)
+    x = spheroid(2.0, 2).points
+    rng = np.random.default_rng(9)
+    a, q = rng.normal(size=(2, x.shape[0], 3))
+    direct, viaG = np.empty_like(q), np.empty_like(q)
+    bk.stresslet_sum(x, a, q, direct)
+    G = np.empty((x.shape[0], x.shape[0]))
+    bk.stresslet_weights(x, a, G)
+    bk.stresslet_sum_weights(x, G, q, viaG)
+    assert np.abs(viaG - direct).max() < 1e-13 * np.abs(direct).max()
+    assert np.all(np.diag(G) == 0.0)
 
 
 def test_rigid_modes_are_orthonormal():

@@ -177,8 +177,9 @@ def _warm_remember(w, t, W, T, k, order):
 
 @njit(cache=True, error_model="numpy")
 def _assemble(x, a, mat):
-    if mat is not None:           # the dense double-layer matrix (else matrix-free GMRES)
-        _stresslet_matrix(x, a, mat)
+    if mat is not None:           # the dense double-layer matrix (the pair weights: GMRES
+        if mat.shape[0] == 3 * x.shape[0]:   # fills them; None: matrix-free)
+            _stresslet_matrix(x, a, mat)
 
 
 @njit(cache=True, error_model="numpy")

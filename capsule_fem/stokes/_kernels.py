@@ -199,6 +199,65 @@ def stresslet_sum(x, a, q, out):
 
 
 @njit(cache=True, parallel=True, fastmath=True)
+def stresslet_weights(x, a, G):
+    """G[i, j] = -6 (r . a_j) / |r|^5, r = x_j - x_i (0 at j = i): the part of the vertex-rule
+    double layer that depends on the geometry only, (N, N).  Computed once per solve, it makes
+    every GMRES application of K a sum without square roots or divisions
+    (:func:`_stresslet_target_weights`): about half the cost of :func:`stresslet_sum` at 642
+    nodes, for N^2 doubles of memory (the dense matrix of K takes 9 N^2)."""
+    n = x.shape[0]
+    for i in prange(n):
+        xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+        for j in range(n):
+            r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
+            d2 = r0 * r0 + r1 * r1 + r2 * r2
+            inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
+            inv = inv * (d2 != 0.0)
+            inv2 = inv * inv
+            G[i, j] = -6.0 * (r0 * a[j, 0] + r1 * a[j, 1] + r2 * a[j, 2]) * inv * inv2 * inv2
+
+
+@njit(cache=True, inline="always", fastmath=True)
+def _stresslet_target_weights(i, x, G, q):
+    """:func:`_stresslet_target` with the geometry factor taken from G (stresslet_weights)."""
+    xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+    qi0 = q[i, 0]; qi1 = q[i, 1]; qi2 = q[i, 2]
+    s0 = 0.0; s1 = 0.0; s2 = 0.0
+    for j in range(x.shape[0]):
+        r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
+        c = ((q[j, 0] - qi0) * r0 + (q[j, 1] - qi1) * r1 + (q[j, 2] - qi2) * r2) * G[i, j]
+        s0 += r0 * c; s1 += r1 * c; s2 += r2 * c
+    return s0, s1, s2
+
+
+@njit(cache=True, inline="always", fastmath=True)
+def _stresslet_target_fill(i, x, a, G, q):
+    """:func:`_stresslet_target_weights` that computes row i of G on the way (the first GMRES
+    application of a solve fills G, the later ones read it)."""
+    xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+    qi0 = q[i, 0]; qi1 = q[i, 1]; qi2 = q[i, 2]
+    s0 = 0.0; s1 = 0.0; s2 = 0.0
+    for j in range(x.shape[0]):
+        r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
+        d2 = r0 * r0 + r1 * r1 + r2 * r2
+        inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
+        inv = inv * (d2 != 0.0)
+        inv2 = inv * inv
+        g = -6.0 * (r0 * a[j, 0] + r1 * a[j, 1] + r2 * a[j, 2]) * inv * inv2 * inv2
+        G[i, j] = g
+        c = ((q[j, 0] - qi0) * r0 + (q[j, 1] - qi1) * r1 + (q[j, 2] - qi2) * r2) * g
+        s0 += r0 * c; s1 += r1 * c; s2 += r2 * c
+    return s0, s1, s2
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def stresslet_sum_weights(x, G, q, out):
+    """:func:`stresslet_sum` through the weights G of :func:`stresslet_weights`."""
+    for i in prange(x.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = _stresslet_target_weights(i, x, G, q)
+
+
+@njit(cache=True, parallel=True, fastmath=True)
 def stresslet_matrix(x, a, mat):
     """Dense (3N, 3N) matrix of q -> K[q] (vertex rule, singularity subtracted)."""
     n = x.shape[0]
@@ -850,24 +909,32 @@ def deflated_operator(op, ku, u, out):
 
 
 @njit(cache=True, inline="always")
-def _deflated_apply(op, mat, u, ku, out):
-    """out = (I - kappa (D - N + P)) u through the dense matrix mat of K (3N, 3N), or with
-    mat None the matrix-free stresslet sum (Numba compiles one branch per type of mat); ku is
-    scratch (3N,).  Inlined, so that its prange loops become parallel loops of the caller
-    (calling a separately compiled parallel kernel from compiled code slowed every later
-    parallel launch under the OpenMP layer)."""
+def _deflated_apply(op, mat, u, ku, out, fill):
+    """out = (I - kappa (D - N + P)) u, with K[u] by one of three forms of ``mat``: the dense
+    matrix of K (3N, 3N); the pair weights G of stresslet_weights (N, N), filled by this call
+    when ``fill``; or None, the matrix-free stresslet sum (Numba compiles one branch per type
+    of mat).  ku is scratch (3N,).  Inlined, so that its prange loops become parallel loops of
+    the caller (calling a separately compiled parallel kernel from compiled code slowed every
+    later parallel launch under the OpenMP layer)."""
     x, a3, a, nv, w, V, kappa = op         # DeflatedOperator
     n = x.shape[0]
+    q = u.reshape((n, 3))   # views of the flat (3N,) vectors
+    kq = ku.reshape((n, 3))
     if mat is not None:
-        m3 = mat.shape[0]
-        for i in prange(m3):
-            acc = 0.0
-            for j in range(m3):
-                acc += mat[i, j] * u[j]
-            ku[i] = acc
+        m3 = u.shape[0]
+        if mat.shape[0] == m3:
+            for i in prange(m3):
+                acc = 0.0
+                for j in range(m3):
+                    acc += mat[i, j] * u[j]
+                ku[i] = acc
+        elif fill:
+            for i in prange(n):
+                kq[i, 0], kq[i, 1], kq[i, 2] = _stresslet_target_fill(i, x, a3, mat, q)
+        else:
+            for i in prange(n):
+                kq[i, 0], kq[i, 1], kq[i, 2] = _stresslet_target_weights(i, x, mat, q)
     else:
-        q = u.reshape((n, 3))   # views of the flat (3N,) vectors
-        kq = ku.reshape((n, 3))
         for i in prange(n):
             kq[i, 0], kq[i, 1], kq[i, 2] = _stresslet_target(i, x, a3, q)
     deflated_operator(op, ku, u, out)
@@ -903,7 +970,8 @@ def givens_column(H, cs, sn, g, k):
 def gmres_deflated(op, mat, b, x0, tol, restart, max_iterations, sol):
     """Restarted GMRES (modified Gram-Schmidt Arnoldi, Givens rotations) on the deflated
     second-kind operator of :func:`_deflated_apply` (op: :class:`DeflatedOperator`; mat: the
-    dense matrix of K, or None for the matrix-free sum), all in one compiled call (the same
+    dense matrix of K, the (N, N) pair weights of stresslet_weights -- filled by the first
+    application of this call --, or None for the matrix-free sum), all in one compiled call (the same
     algorithm as ``stokes.gmres``; it stops when the Givens residual estimate |g_k+1| of the
     Arnoldi cycle is <= tol ||b||, or when the true residual ||b - A x|| <= tol ||b|| at the
     start of a cycle -- the latter is the only check of a warm start that is already good).
@@ -918,8 +986,10 @@ def gmres_deflated(op, mat, b, x0, tol, restart, max_iterations, sol):
     ku = np.empty(m3)
     r = np.empty(m3)
     total = 0
+    fill = True
     while True:
-        _deflated_apply(op, mat, sol, ku, r)
+        _deflated_apply(op, mat, sol, ku, r, fill)
+        fill = False
         for i in range(m3):
             r[i] = b[i] - r[i]
         beta = np.sqrt(_vdot(r, r))
@@ -938,7 +1008,7 @@ def gmres_deflated(op, mat, b, x0, tol, restart, max_iterations, sol):
         converged = False
         for k in range(m):
             wk = Q[k + 1]
-            _deflated_apply(op, mat, Q[k], ku, wk)
+            _deflated_apply(op, mat, Q[k], ku, wk, False)
             total += 1
             for j in range(k + 1):  # modified Gram-Schmidt
                 hj = _vdot(Q[j], wk)

@@ -149,6 +149,12 @@ class StokesSolver:
         Up to this many nodes the double-layer operator is assembled as a dense matrix once per
         call (cheaper than on-the-fly sums over several GMRES iterations); above, matrix-free.
         Dense backend only.
+    pair_weights_max_nodes : int
+        Above ``dense_max_nodes`` and up to this many nodes, the matrix-free double layer keeps
+        its geometric factor per node pair (``_kernels.stresslet_weights``, N^2 doubles: 3.3 MB
+        at 642 nodes, 8 MB at 1000), filled by the first GMRES application of a call and read
+        by the others, which then need no square root or division (0.40 against 0.85 ms per
+        application at 642 nodes on 2 threads, docs/reports/performance.md section 9).
     backend : "dense" or "fmm"
         How the far-field point sums are evaluated.  "dense" (default): the O(N^2) Numba sums.
         "fmm": fmm3dpy's fast multipole method (optional extra ``capsule-fem[fmm]``; ImportError
@@ -174,6 +180,7 @@ class StokesSolver:
     def __init__(self, mesh, viscosity_ratio: float = 1.0, flow=SimpleShear(), *, near_rings: int = 1,
                  near_order: int = 2, self_order: int = 8, tol: float = 1e-8, restart: int = 40,
                  max_iterations: int = 200, dense_max_nodes: int = 400,
+                 pair_weights_max_nodes: int = 1000,
                  normal_subtraction: str | None = "unit", extrapolate: bool = True,
                  backend: str = "dense", fmm_eps: float = 1e-9, single_layer_rule: str = "vertex",
                  warm_start_order: int = 2):
@@ -234,7 +241,16 @@ class StokesSolver:
                                          np.zeros((n_rule, 3))))
                         if single_layer_rule != "vertex" else None)
         self._out = np.zeros((n, 3))
-        self._mat = np.zeros((3 * n, 3 * n)) if (self.dense and lam != 1.0) else None
+        # the double layer's work array: the dense matrix (3N, 3N), the pair weights (N, N) or None
+        self.pair_weights = (not self.dense and backend == "dense" and n <= pair_weights_max_nodes)
+        if lam == 1.0:
+            self._mat = None
+        elif self.dense:
+            self._mat = np.zeros((3 * n, 3 * n))
+        elif self.pair_weights:
+            self._mat = np.zeros((n, n))
+        else:
+            self._mat = None
         self._V = np.zeros((3 * n, 6))
         self._w_prev = None
         self._t_prev = None           # the call times of _w_prev's rows (None: legacy form)
@@ -352,8 +368,8 @@ class StokesSolver:
         V, mat, (tol, restart, max_iterations, warm_start_order, True))`` with the right-hand side
         ``c_inf u_inf + s / c_s`` (c_inf = 2/(1+lambda), c_s = 4 pi (1+lambda)), the
         undeflation scale c_undeflate = kappa/(1+kappa), this solver's work arrays (nodal
-        geometry w, a, unit normals nv (N, 3), rigid modes V, the dense matrix mat or None
-        for the matrix-free sum); the last True is normal_field's ``unit`` as a run-time bool
+        geometry w, a, unit normals nv (N, 3), rigid modes V, the dense matrix mat (3N, 3N),
+        the pair weights (N, N) or None for the matrix-free sum); the last True is normal_field's ``unit`` as a run-time bool
         (a literal True makes Numba compile normal_field again, with other round-off); None
         where :meth:`velocity` is not that solve (lambda = 1,
         the fmm backend, another formulation or single-layer rule, a flow that is not L . x)."""
@@ -367,7 +383,7 @@ class StokesSolver:
         return (self.triangles, self._w, self._a, self._single_layer_groups,
                 np.ascontiguousarray(self.flow.gradient(), dtype=np.float64),
                 2.0 / (1.0 + lam), 4.0 * np.pi * (1.0 + lam), kap, kap / (1.0 + kap),
-                np.empty((self.n_points, 3)), self._V, self._mat if self.dense else None,
+                np.empty((self.n_points, 3)), self._V, self._mat,
                 (self.tol, self.restart, self.max_iterations, self.warm_start_order, True))
 
     # ------------------------------------------------------------------ warm start
@@ -464,17 +480,19 @@ class StokesSolver:
         op = tuple(DeflatedOperator(x=x, a3=self._a, a=a, nv=nv, w=wts, V=V, kappa=kap))
         fmm = self.backend == "fmm"
         flux = _fmm.stresslet_flux(x, self._a, self.fmm_eps) if fmm else None
+        mat = self._mat   # the dense matrix, the pair weights (GMRES fills them) or None
         if self.dense:
-            mat = self._mat
             bk.stresslet_matrix(x, self._a, mat)
-        else:
-            mat = None   # the matrix-free stresslet sum
 
         def matvec(u):  # the residual report after max_iterations; the operator of the fmm path
             if fmm:
                 ku = self._stresslet_fmm(x, u.reshape(n, 3), flux).reshape(-1)
             elif self.dense:
                 ku = mat @ u
+            elif mat is not None:     # the pair weights, filled by the GMRES call
+                out = np.empty((n, 3))
+                bk.stresslet_sum_weights(x, mat, u.reshape(n, 3), out)
+                ku = out.reshape(-1)
             else:
                 out = np.empty((n, 3))
                 bk.stresslet_sum(x, self._a, u.reshape(n, 3), out)
