@@ -83,10 +83,12 @@ def main():
     for level in (2, 3):
         m = icosphere(level)
         _MESHES[m.n_points] = m
-        path = "dense" if m.n_points <= 400 else "matrix-free"
         for lam in (5.0, 0.01, 100.0):
             xs = trajectory(m.points, lam)
             d, s = StokesSolver(m, lam), SingleLayerDensitySolver(m, lam)
+            # the double layer of each: the direct one's pair weights, the density's dense K'
+            path = ("weights" if d.pair_weights else "dense" if d.dense else "free") + "/" + (
+                "dense" if s.dense else "free")
             (td, _), itd = sequence(d, xs)
             (ts, _), its = sequence(s, xs)
             print(f"{m.n_points:>6} {lam:>7g} {path:>11} {1e3 * td:>10.3f} {1e3 * ts:>11.3f} "

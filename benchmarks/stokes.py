@@ -68,6 +68,8 @@ def main():
     bk.stokeslet_sum(m1.points, m1.points, out)
     StokesSolver(m1, 5.0).velocity(m1.points, load(m1.points))
     StokesSolver(m1, 5.0, dense_max_nodes=0).velocity(m1.points, load(m1.points))
+    StokesSolver(m1, 5.0, dense_max_nodes=0, pair_weights_max_nodes=0).velocity(m1.points, load(m1.points))
+    StokesSolver(m1, 5.0, pair_weights_max_nodes=0).velocity(m1.points, load(m1.points))
     print(f"first-call (compile or cache load) time: {time.perf_counter() - t0:.2f} s\n")
 
     import numba
@@ -126,13 +128,17 @@ def iteration_table():
 
 
 def dense_vs_free():
-    print("\ndense vs matrix-free double layer (lambda = 5, warm stepping sequence), ms per solve, min/median")
+    print("\npair weights (the default up to 1000 nodes) vs dense vs matrix-free double layer "
+          "(lambda = 5, warm stepping sequence), ms per solve, min/median")
     for level in (2, 3):
         m = icosphere(level)
-        td, _ = stepping_sequence(StokesSolver(m, 5.0), m.points, load)
-        tm, _ = stepping_sequence(StokesSolver(m, 5.0, dense_max_nodes=0), m.points, load)
-        print(f"{m.n_points:6d}  dense {td[0] * 1e3:8.3f}/{td[1] * 1e3:8.3f}   "
-              f"matrix-free {tm[0] * 1e3:8.3f}/{tm[1] * 1e3:8.3f}")
+        tw, _ = stepping_sequence(StokesSolver(m, 5.0), m.points, load)
+        td, _ = stepping_sequence(StokesSolver(m, 5.0, pair_weights_max_nodes=0, dense_max_nodes=10 ** 6),
+                                  m.points, load)
+        tm, _ = stepping_sequence(StokesSolver(m, 5.0, dense_max_nodes=0, pair_weights_max_nodes=0),
+                                  m.points, load)
+        print(f"{m.n_points:6d}  pair weights {tw[0] * 1e3:8.3f}/{tw[1] * 1e3:8.3f}   "
+              f"dense {td[0] * 1e3:8.3f}/{td[1] * 1e3:8.3f}   matrix-free {tm[0] * 1e3:8.3f}/{tm[1] * 1e3:8.3f}")
 
     print("\ndense LU alternative (lambda = 5): assemble the deflated operator, LU-factor, solve; ms")
     import scipy.linalg as sla

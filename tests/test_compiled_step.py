@@ -113,19 +113,19 @@ def test_a_guard_stops_both_loops_alike(tmp_path, monkeypatch):
     assert np.array_equal(a["state"], b["state"]) and (a["t"], a["step"]) == (b["t"], b["step"])
 
 
-@pytest.mark.parametrize("weights", [1000, 0], ids=["pair-weights", "plain-sum"])
-def test_matrix_free_second_kind_and_resume_at_lambda_5(weights, tmp_path, monkeypatch):
-    # lambda 5 with the matrix-free double layer (dense_max_nodes 0; with the pair weights or
-    # the plain sum), resumed half way: the
+@pytest.mark.parametrize("dense,weights", [(400, 0), (0, 0)], ids=["dense-matrix", "plain-sum"])
+def test_other_double_layers_and_resume_at_lambda_5(dense, weights, tmp_path, monkeypatch):
+    # lambda 5 with the other double-layer forms (the default, pair weights, is in the test
+    # above): the dense matrix, or the plain matrix-free sum; resumed half way: the
     # warm start (three solutions and their times) goes through the checkpoint, so the
     # resumed compiled run, and the Python loop resuming it, equal the uninterrupted one
     from capsule_fem.stokes.solver import StokesSolver
     monkeypatch.setattr(StokesSolver.__init__, "__kwdefaults__",
-                        {**StokesSolver.__init__.__kwdefaults__, "dense_max_nodes": 0,
+                        {**StokesSolver.__init__.__kwdefaults__, "dense_max_nodes": dense,
                          "pair_weights_max_nodes": weights})
     sc = _scene(flow__viscosity_ratio=5.0)
     solver = build_model(sc).solver
-    assert not solver.dense and solver.pair_weights == (weights > 0)
+    assert solver.dense == (dense > 0) and not solver.pair_weights
     _run(sc, tmp_path / "python", "python", monkeypatch)
     _run(sc, tmp_path / "full", "compiled", monkeypatch)
     _same_run(tmp_path / "full", tmp_path / "python")

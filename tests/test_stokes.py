@@ -439,9 +439,11 @@ def test_dense_pair_weights_and_matrix_free_double_layer_agree():
     # matrix-free sum): round-off (GMRES tol 1e-12).
     m = spheroid(2.0, 2)
     f = np.random.default_rng(8).normal(size=m.points.shape)
-    u_dense = StokesSolver(m, 0.2, tol=1e-12).velocity(m.points, f)
-    s_weights = StokesSolver(m, 0.2, tol=1e-12, dense_max_nodes=0)
-    assert s_weights.pair_weights and s_weights._mat.shape == (162, 162)
+    s_dense = StokesSolver(m, 0.2, tol=1e-12, pair_weights_max_nodes=0)
+    assert s_dense.dense and s_dense._mat.shape == (486, 486)
+    u_dense = s_dense.velocity(m.points, f)
+    s_weights = StokesSolver(m, 0.2, tol=1e-12)           # the default at 162 nodes
+    assert s_weights.pair_weights and not s_weights.dense and s_weights._mat.shape == (162, 162)
     u_weights = s_weights.velocity(m.points, f)
     s_free = StokesSolver(m, 0.2, tol=1e-12, dense_max_nodes=0, pair_weights_max_nodes=0)
     assert not s_free.pair_weights and s_free._mat is None

@@ -81,6 +81,7 @@ class SingleLayerDensitySolver(StokesSolver):
     """
 
     formulation = "single-layer-density"
+    has_pair_weights = False   # its adjoint double layer: the dense matrix or the plain sum
 
     def __init__(self, mesh, viscosity_ratio: float = 1.0, flow=SimpleShear(), **kwargs):
         if kwargs.get("backend", "dense") != "dense":

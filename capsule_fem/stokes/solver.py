@@ -27,8 +27,11 @@ The deflated system is solved by GMRES (restarted, relative residual ``tol``) in
 call (``_kernels.gmres_deflated``), started
 from the quadratic extrapolation in time of the previous three calls' solutions (1.8 Arnoldi
 steps per time step on the heaviest paper scene, against 4.1 from the linear extrapolation
-of two; see StokesSolver._initial_guess); up to ``dense_max_nodes`` the double-layer matrix is
-assembled once per call (benchmarks/stokes.py compares it with a dense LU of the same operator).
+of two; see StokesSolver._initial_guess).  Up to ``pair_weights_max_nodes`` the double layer's
+geometric factor per node pair is computed by the first GMRES application of a call and read
+by the others (``_kernels.stresslet_weights``); without it, up to ``dense_max_nodes`` the
+double-layer matrix is assembled once per call (benchmarks/stokes.py compares it with a dense
+LU of the same operator), and above, every application is the matrix-free sum.
 See _kernels for the quadrature.
 
 Normal-load subtraction (Pozrikidis 1992): Int G(x0, x) . n(x) dS(x) = 0 for x0 on a closed
@@ -145,16 +148,17 @@ class StokesSolver:
         Degree of that extrapolation: 2 (default, quadratic through the last three
         solutions), 1 (linear, the rule before 0.3) or 0 (the last solution); see
         :meth:`_initial_guess`.
-    dense_max_nodes : int
-        Up to this many nodes the double-layer operator is assembled as a dense matrix once per
-        call (cheaper than on-the-fly sums over several GMRES iterations); above, matrix-free.
-        Dense backend only.
     pair_weights_max_nodes : int
-        Above ``dense_max_nodes`` and up to this many nodes, the matrix-free double layer keeps
-        its geometric factor per node pair (``_kernels.stresslet_weights``, N^2 doubles: 3.3 MB
-        at 642 nodes, 8 MB at 1000), filled by the first GMRES application of a call and read
-        by the others, which then need no square root or division (0.40 against 0.85 ms per
-        application at 642 nodes on 2 threads, docs/reports/performance.md section 9).
+        Up to this many nodes the double layer keeps its geometric factor per node pair
+        (``_kernels.stresslet_weights``, N^2 doubles: 0.2 MB at 162 nodes, 3.3 MB at 642, 8 MB
+        at 1000), filled by the first GMRES application of a call and read by the others, which
+        then need no square root or division: per lambda = 5 step 1.16x faster than the
+        matrix-free sum at 642 nodes and about 1.05x faster than the dense matrix at 162
+        (docs/reports/performance.md section 9).  Dense backend, direct formulation.
+    dense_max_nodes : int
+        Where the pair weights do not apply (``pair_weights_max_nodes = 0``, or the
+        single-layer-density formulation), up to this many nodes the double-layer operator is
+        assembled as a dense matrix once per call; above, matrix-free.  Dense backend only.
     backend : "dense" or "fmm"
         How the far-field point sums are evaluated.  "dense" (default): the O(N^2) Numba sums.
         "fmm": fmm3dpy's fast multipole method (optional extra ``capsule-fem[fmm]``; ImportError
@@ -176,6 +180,8 @@ class StokesSolver:
         (tests/test_tangential_single_layer.py).  Needs the normal subtraction and the dense
         backend.
     """
+
+    has_pair_weights = True   # the direct double layer K has them (stokes._kernels.stresslet_weights)
 
     def __init__(self, mesh, viscosity_ratio: float = 1.0, flow=SimpleShear(), *, near_rings: int = 1,
                  near_order: int = 2, self_order: int = 8, tol: float = 1e-8, restart: int = 40,
@@ -228,7 +234,10 @@ class StokesSolver:
         else:
             self._skip = PointSkip(np.arange(n + 1, dtype=np.int64), np.arange(n, dtype=np.int64), False)
         self.tol, self.restart, self.max_iterations = float(tol), int(restart), int(max_iterations)
-        self.dense = n <= dense_max_nodes and backend == "dense"
+        # the double layer: pair weights where the formulation has them (the direct one, up to
+        # pair_weights_max_nodes), else the dense matrix up to dense_max_nodes, else matrix-free
+        self.pair_weights = (self.has_pair_weights and backend == "dense" and n <= pair_weights_max_nodes)
+        self.dense = n <= dense_max_nodes and backend == "dense" and not self.pair_weights
         self.kappa = (1.0 - lam) / (1.0 + lam)
         # workspace
         self._w = np.zeros(n)
@@ -242,7 +251,6 @@ class StokesSolver:
                         if single_layer_rule != "vertex" else None)
         self._out = np.zeros((n, 3))
         # the double layer's work array: the dense matrix (3N, 3N), the pair weights (N, N) or None
-        self.pair_weights = (not self.dense and backend == "dense" and n <= pair_weights_max_nodes)
         if lam == 1.0:
             self._mat = None
         elif self.dense:
