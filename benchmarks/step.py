@@ -20,6 +20,8 @@ uninstrumented):
   update    the rest of integ.step: load / Ca, volume-flux removal, AB2 combination
   guards    Guards.check (finite, flipped / folded triangles, volume, area)
   other     shortest edge, dt, event landing, history copies, marker projection, loop
+Compiled: the same steps by the compiled inner loop (capsule_fem.model.fast_step), continuing the
+run, timed in batches of ``advance`` calls with no event in between.
 Floor: the bare N^2 point-Stokeslet sum over the same nodes (``_bim_kernels.stokeslet_sum``,
 the floor of benchmarks/stokes.py), timed in the same run at the same thread count.
 
@@ -167,6 +169,28 @@ def time_steps(st: Stepper, batch_time: float, batches: int):
     return min(ts), float(np.median(ts)), n
 
 
+def compiled_steps(st: Stepper, batch_time: float, batches: int):
+    """(min, median) over batches of the seconds per step of the compiled inner loop
+    (capsule_fem.model.fast_step) continuing the Stepper's state and history, no events."""
+    from capsule_fem.model.fast_step import CompiledLoop
+    loop = CompiledLoop.build(st.scene, st.model, st.guards, "compiled")
+    far = 1e9
+
+    def advance(n):
+        st.state, st.t, steps, _, _, guard = loop.advance(st.state, st.t, far, far, n, st.integ)
+        assert steps == n and not guard
+    advance(2)
+    t0 = time.perf_counter()
+    advance(2)
+    n = max(3, int(batch_time / max((time.perf_counter() - t0) / 2, 1e-7)))
+    ts = []
+    for _ in range(batches):
+        t0 = time.perf_counter()
+        advance(n)
+        ts.append((time.perf_counter() - t0) / n)
+    return min(ts), float(np.median(ts))
+
+
 def split_steps(st: Stepper, steps: int, batches: int):
     """Per-part seconds per step: for each part, the min over batches."""
     st.instrument()
@@ -243,7 +267,8 @@ def main(argv):
         numba.set_num_threads(nth)
         print(f"===== Numba threads: {nth}; load average {os.getloadavg()[0]:.2f}")
         print(f"{'nodes':>6} {'lam':>4} {'step ms min/med':>17} {'floor ms':>9} {'x floor':>7} "
-              f"{'membr':>7} {'solve':>7} {'update':>7} {'guards':>7} {'other':>7} {'its':>5}")
+              f"{'membr':>7} {'solve':>7} {'update':>7} {'guards':>7} {'other':>7} {'its':>5} "
+              f"{'compiled ms min/med':>19} {'x floor':>7}")
         for level in levels:
             for lam in (1.0, 5.0):
                 st = Stepper(level, lam)
@@ -253,14 +278,17 @@ def main(argv):
                 tstep = time_steps(st, batch_time, batches)
                 n_split = max(3, tstep[2])
                 parts, its = split_steps(st, n_split, max(3, batches // 2))
+                tc = compiled_steps(st, batch_time, batches)
                 print(f"{st.model.n_nodes:6d} {lam:4g} {tstep[0] * 1e3:8.3f}/{tstep[1] * 1e3:8.3f} "
                       f"{tf[0] * 1e3:9.4f} {tstep[0] / tf[0]:7.2f} "
                       + " ".join(f"{parts[k] * 1e3:7.3f}" for k in ("membrane", "solve", "update",
                                                                    "guards", "other"))
-                      + f" {its:5.1f}", flush=True)
-        print("(ms per step; step: min/median over batches of the uninstrumented loop; x floor: "
+                      + f" {its:5.1f} {tc[0] * 1e3:9.3f}/{tc[1] * 1e3:9.3f} {tc[0] / tf[0]:7.2f}",
+                      flush=True)
+        print("(ms per step; step: min/median over batches of the uninstrumented Python loop; x floor: "
               "step min / floor min; parts: instrumented pass, min over batches; its: mean GMRES "
-              "iterations per step)\n")
+              "iterations per step; compiled: the compiled inner loop continuing the same run, "
+              "min/median over batches, and its min / floor min)\n")
     numba.set_num_threads(nth_max)
 
 

@@ -339,18 +339,19 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
             W_saved[:, :] = W
             T_saved[:] = T
             counts[1] = counts[0]
+        # v_n = f(x, t): AB2.velocity_at under a tolerance, else the start of AB2.step (the
+        # fixed rule's step does not depend on it, so it may come first)
+        its = state_velocity(x, t, ca, membrane, stokes, second, mat, volume_correction,
+                             velocity_work, warm)
+        if second is not None and its >= max_iterations:
+            status = GUARD
+            break
+        for i in range(n):
+            v[i, 0] = u[i, 0]
+            v[i, 1] = u[i, 1]
+            v[i, 2] = u[i, 2]
         code = cap_code
-        if tolerance > 0.0:
-            # AB2.velocity_at: v_n first; then propose_step and land_in_equal_steps
-            its = state_velocity(x, t, ca, membrane, stokes, second, mat, volume_correction,
-                                 velocity_work, warm)
-            if second is not None and its >= max_iterations:
-                status = GUARD
-                break
-            for i in range(n):
-                v[i, 0] = u[i, 0]
-                v[i, 1] = u[i, 1]
-                v[i, 2] = u[i, 2]
+        if tolerance > 0.0:      # propose_step, then land_in_equal_steps
             have_d2 = dt_prev2 > 0.0
             d2_norm = 0.0
             if have_d2:
@@ -358,8 +359,7 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
             h_proposed, code = _propose_step(dt, cap_code, d2_norm, have_d2, dt_prev, tolerance,
                                              safety, grow, shrink, start_fraction)
             h, step_lands = _land_in_equal_steps(t, h_proposed, t_event)
-        else:
-            # land_on_event(t, dt, t_event)
+        else:                    # land_on_event(t, dt, t_event)
             remaining = t_event - t
             step_lands = False
             if remaining <= dt * (1.0 + 1e-12):
@@ -369,16 +369,6 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
                 h = 0.5 * remaining
             else:
                 h = dt
-            # AB2.step(model.state_velocity, x, t, h)
-            its = state_velocity(x, t, ca, membrane, stokes, second, mat, volume_correction,
-                                 velocity_work, warm)
-            if second is not None and its >= max_iterations:
-                status = GUARD
-                break
-            for i in range(n):
-                v[i, 0] = u[i, 0]
-                v[i, 1] = u[i, 1]
-                v[i, 2] = u[i, 2]
         new_have_dv = have_dv
         new_streak = streak
         if dt_prev <= 0.0:       # Heun: k2 = f(x + dt v); x + (0.5 dt) (v + k2)

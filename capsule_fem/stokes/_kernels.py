@@ -173,21 +173,34 @@ def stokeslet_sum(x, g, out):
 
 
 @njit(cache=True, inline="always", fastmath=True)
+def _stresslet_factor(x, a, j, xi0, xi1, xi2):
+    """(r, g) of one node pair of the vertex-rule double layer: r = x_j - x_i and the part that
+    depends on the geometry only, g = -6 (r . a_j) / |r|^5 (0 at r = 0)."""
+    r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
+    d2 = r0 * r0 + r1 * r1 + r2 * r2
+    inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
+    inv = inv * (d2 != 0.0)
+    inv2 = inv * inv
+    return r0, r1, r2, -6.0 * (r0 * a[j, 0] + r1 * a[j, 1] + r2 * a[j, 2]) * inv * inv2 * inv2
+
+
+@njit(cache=True, inline="always", fastmath=True)
+def _stresslet_term(q, j, qi0, qi1, qi2, r0, r1, r2, g):
+    """(q_j - q_i) . T . a_j of one pair from its (r, g): r ((q_j - q_i) . r) g."""
+    c = ((q[j, 0] - qi0) * r0 + (q[j, 1] - qi1) * r1 + (q[j, 2] - qi2) * r2) * g
+    return r0 * c, r1 * c, r2 * c
+
+
+@njit(cache=True, inline="always", fastmath=True)
 def _stresslet_target(i, x, a, q):
     """sum_{j != i} (q_j - q_i) . T(x_j - x_i) . a_j at node i, q (N, 3): one row of the
     vertex-rule double layer (shared by stresslet_sum and the matrix-free GMRES operator)."""
     xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
-    qi0 = q[i, 0]; qi1 = q[i, 1]; qi2 = q[i, 2]
     s0 = 0.0; s1 = 0.0; s2 = 0.0
     for j in range(x.shape[0]):
-        r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
-        d2 = r0 * r0 + r1 * r1 + r2 * r2
-        inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
-        inv = inv * (d2 != 0.0)
-        inv2 = inv * inv
-        c = (-6.0 * ((q[j, 0] - qi0) * r0 + (q[j, 1] - qi1) * r1 + (q[j, 2] - qi2) * r2)
-             * (r0 * a[j, 0] + r1 * a[j, 1] + r2 * a[j, 2]) * inv * inv2 * inv2)
-        s0 += r0 * c; s1 += r1 * c; s2 += r2 * c
+        r0, r1, r2, g = _stresslet_factor(x, a, j, xi0, xi1, xi2)
+        t0, t1, t2 = _stresslet_term(q, j, q[i, 0], q[i, 1], q[i, 2], r0, r1, r2, g)
+        s0 += t0; s1 += t1; s2 += t2
     return s0, s1, s2
 
 
@@ -198,6 +211,14 @@ def stresslet_sum(x, a, q, out):
         out[i, 0], out[i, 1], out[i, 2] = _stresslet_target(i, x, a, q)
 
 
+@njit(cache=True, inline="always", fastmath=True)
+def _stresslet_row(i, x, a, G):
+    """Row i of the pair weights: G[i, j] = g of :func:`_stresslet_factor`."""
+    xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+    for j in range(x.shape[0]):
+        G[i, j] = _stresslet_factor(x, a, j, xi0, xi1, xi2)[3]
+
+
 @njit(cache=True, parallel=True, fastmath=True)
 def stresslet_weights(x, a, G):
     """G[i, j] = -6 (r . a_j) / |r|^5, r = x_j - x_i (0 at j = i): the part of the vertex-rule
@@ -205,49 +226,28 @@ def stresslet_weights(x, a, G):
     every GMRES application of K a sum without square roots or divisions
     (:func:`_stresslet_target_weights`): about half the cost of :func:`stresslet_sum` at 642
     nodes, for N^2 doubles of memory (the dense matrix of K takes 9 N^2)."""
-    n = x.shape[0]
-    for i in prange(n):
-        xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
-        for j in range(n):
-            r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
-            d2 = r0 * r0 + r1 * r1 + r2 * r2
-            inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
-            inv = inv * (d2 != 0.0)
-            inv2 = inv * inv
-            G[i, j] = -6.0 * (r0 * a[j, 0] + r1 * a[j, 1] + r2 * a[j, 2]) * inv * inv2 * inv2
+    for i in prange(x.shape[0]):
+        _stresslet_row(i, x, a, G)
 
 
 @njit(cache=True, inline="always", fastmath=True)
 def _stresslet_target_weights(i, x, G, q):
     """:func:`_stresslet_target` with the geometry factor taken from G (stresslet_weights)."""
     xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
-    qi0 = q[i, 0]; qi1 = q[i, 1]; qi2 = q[i, 2]
     s0 = 0.0; s1 = 0.0; s2 = 0.0
     for j in range(x.shape[0]):
-        r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
-        c = ((q[j, 0] - qi0) * r0 + (q[j, 1] - qi1) * r1 + (q[j, 2] - qi2) * r2) * G[i, j]
-        s0 += r0 * c; s1 += r1 * c; s2 += r2 * c
+        t0, t1, t2 = _stresslet_term(q, j, q[i, 0], q[i, 1], q[i, 2], x[j, 0] - xi0, x[j, 1] - xi1,
+                                     x[j, 2] - xi2, G[i, j])
+        s0 += t0; s1 += t1; s2 += t2
     return s0, s1, s2
 
 
 @njit(cache=True, inline="always", fastmath=True)
 def _stresslet_target_fill(i, x, a, G, q):
-    """:func:`_stresslet_target_weights` that computes row i of G on the way (the first GMRES
+    """:func:`_stresslet_target_weights` after computing row i of G (the first GMRES
     application of a solve fills G, the later ones read it)."""
-    xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
-    qi0 = q[i, 0]; qi1 = q[i, 1]; qi2 = q[i, 2]
-    s0 = 0.0; s1 = 0.0; s2 = 0.0
-    for j in range(x.shape[0]):
-        r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
-        d2 = r0 * r0 + r1 * r1 + r2 * r2
-        inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
-        inv = inv * (d2 != 0.0)
-        inv2 = inv * inv
-        g = -6.0 * (r0 * a[j, 0] + r1 * a[j, 1] + r2 * a[j, 2]) * inv * inv2 * inv2
-        G[i, j] = g
-        c = ((q[j, 0] - qi0) * r0 + (q[j, 1] - qi1) * r1 + (q[j, 2] - qi2) * r2) * g
-        s0 += r0 * c; s1 += r1 * c; s2 += r2 * c
-    return s0, s1, s2
+    _stresslet_row(i, x, a, G)
+    return _stresslet_target_weights(i, x, G, q)
 
 
 @njit(cache=True, parallel=True, fastmath=True)
