@@ -53,10 +53,23 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from capsule_fem.mesh.primitives import triangle_cross
+from capsule_fem.mesh.primitives import triangle_edges
 from capsule_fem.mesh.topology import vertex_rings
 
 from . import _serial_kernels as _serial
+# the pieces that do not depend on the threading: the serial kernels' own (the law's
+# derivatives, the deformation gradient, the rigid-load removal, the diagnostics-only sums,
+# the argument groups that are the same in both)
+from ._serial_kernels import (  # noqa: F401  (re-exported: part of this module's interface)
+    LawParams,
+    Loads,
+    _corner_geometry,
+    _deformation_gradient,
+    _dW_dI,
+    lumped_areas,
+    remove_rigid_load,
+    triangle_invariants,
+)
 
 
 class Reference(NamedTuple):
@@ -80,12 +93,6 @@ class Reference(NamedTuple):
         m = tri.shape[0]
         return cls(tri, np.ascontiguousarray(area0, float), np.ascontiguousarray(grad0, float),
                    ptr, rt, rc, np.empty((m, 3, 3)), np.empty(m))
-
-
-class LawParams(NamedTuple):
-    """The constitutive law: code (0 Skalak, 1 neo-Hookean, 2 constant tension) and params."""
-    code: int
-    params: np.ndarray
 
 
 class CurvatureArrays(NamedTuple):
@@ -140,37 +147,6 @@ class BendingWork(NamedTuple):
     vn: np.ndarray
     beta: np.ndarray
     tri_grad: np.ndarray
-
-
-class Loads(NamedTuple):
-    """Outputs of :func:`membrane_force_density`: nodal forces force (N, 3), lumped current
-    P1 areas lumped (N,) and the force density density (N, 3)."""
-    force: np.ndarray
-    lumped: np.ndarray
-    density: np.ndarray
-
-
-@njit(cache=True, inline="always")
-def _dW_dI(code, params, I1, I2):
-    """(dW/dI1, dW/dI2) of the law with ``code`` (same formulas as laws.py)."""
-    if code == 0:  # Skalak
-        return 0.5 * (I1 + 1.0), 0.5 * (params[0] * I2 - 1.0)
-    elif code == 1:  # neo-Hookean
-        return 0.5, -0.5 / ((1.0 + I2) * (1.0 + I2))
-    else:  # constant tension: W = tension * J
-        return 0.0, 0.5 * params[0] / math.sqrt(1.0 + I2)
-
-
-@njit(cache=True, inline="always")
-def _deformation_gradient(x, grad0, t, i0, i1, i2):
-    """Columns f1 = sum_a x_a b_a1, f2 = sum_a x_a b_a2 of F (3x2) on triangle t, with the
-    reference gradients b_a = grad0[t, a] (in-plane frame)."""
-    return (x[i0, 0] * grad0[t, 0, 0] + x[i1, 0] * grad0[t, 1, 0] + x[i2, 0] * grad0[t, 2, 0],
-            x[i0, 1] * grad0[t, 0, 0] + x[i1, 1] * grad0[t, 1, 0] + x[i2, 1] * grad0[t, 2, 0],
-            x[i0, 2] * grad0[t, 0, 0] + x[i1, 2] * grad0[t, 1, 0] + x[i2, 2] * grad0[t, 2, 0],
-            x[i0, 0] * grad0[t, 0, 1] + x[i1, 0] * grad0[t, 1, 1] + x[i2, 0] * grad0[t, 2, 1],
-            x[i0, 1] * grad0[t, 0, 1] + x[i1, 1] * grad0[t, 1, 1] + x[i2, 1] * grad0[t, 2, 1],
-            x[i0, 2] * grad0[t, 0, 1] + x[i1, 2] * grad0[t, 1, 1] + x[i2, 2] * grad0[t, 2, 1])
 
 
 # ----------------------------------------------------------------------------
@@ -245,26 +221,10 @@ def _curvature_triangle(x, tri, cot, tcross, tdot, tdbl, tamix, t):
     ia = tri[t, 0]
     ib = tri[t, 1]
     ic = tri[t, 2]
-    abx = x[ib, 0] - x[ia, 0]
-    aby = x[ib, 1] - x[ia, 1]
-    abz = x[ib, 2] - x[ia, 2]
-    acx = x[ic, 0] - x[ia, 0]
-    acy = x[ic, 1] - x[ia, 1]
-    acz = x[ic, 2] - x[ia, 2]
-    bcx = x[ic, 0] - x[ib, 0]
-    bcy = x[ic, 1] - x[ib, 1]
-    bcz = x[ic, 2] - x[ib, 2]
-    cx = aby * acz - abz * acy
-    cy = abz * acx - abx * acz
-    cz = abx * acy - aby * acx
-    dbl = math.sqrt(cx * cx + cy * cy + cz * cz)  # twice the area
+    abx, aby, abz, acx, acy, acz, bcx, bcy, bcz = triangle_edges(x, ia, ib, ic)
+    cx, cy, cz, dbl, d0, d1, d2, q0, q1, q2 = _corner_geometry(abx, aby, abz, acx, acy, acz,
+                                                               bcx, bcy, bcz)
     area = 0.5 * dbl
-    d0 = abx * acx + aby * acy + abz * acz
-    d1 = -(abx * bcx + aby * bcy + abz * bcz)
-    d2 = acx * bcx + acy * bcy + acz * bcz
-    q0 = bcx * bcx + bcy * bcy + bcz * bcz  # squared length opposite corner 0
-    q1 = acx * acx + acy * acy + acz * acz
-    q2 = abx * abx + aby * aby + abz * abz
     k0 = d0 / dbl
     k1 = d1 / dbl
     k2 = d2 / dbl
@@ -444,15 +404,7 @@ def _variational_triangle(x, tri, cot, wn, vn, beta, tg, t):
     ia = tri[t, 0]
     ib = tri[t, 1]
     ic = tri[t, 2]
-    ab0 = x[ib, 0] - x[ia, 0]
-    ab1 = x[ib, 1] - x[ia, 1]
-    ab2 = x[ib, 2] - x[ia, 2]
-    ac0 = x[ic, 0] - x[ia, 0]
-    ac1 = x[ic, 1] - x[ia, 1]
-    ac2 = x[ic, 2] - x[ia, 2]
-    bc0 = x[ic, 0] - x[ib, 0]
-    bc1 = x[ic, 1] - x[ib, 1]
-    bc2 = x[ic, 2] - x[ib, 2]
+    ab0, ab1, ab2, ac0, ac1, ac2, bc0, bc1, bc2 = triangle_edges(x, ia, ib, ic)
     # u_k = w_j n_j - w_m n_m for the edge (j -> m) opposite corner k:
     # corner a: (b -> c), corner b: (a -> c), corner c: (a -> b)
     u00 = wn[ib, 0] - wn[ic, 0]
@@ -582,73 +534,6 @@ def _bending_energy_sum(kb, c0, amix, twoH, n):
         p = twoH[i] + c0[i]
         energy += 0.5 * kb * amix[i] * p * p
     return energy
-
-
-@njit(cache=True)
-def remove_rigid_load(x, force):
-    """Subtract from the nodal forces ``force`` (N, 3), in place, the distribution
-    F0 + Omega x (x_i - xbar) (one F0 and Omega for all nodes, xbar the node mean) that
-    carries their net force and net torque about xbar, so that both vanish.
-
-    Why: the pointwise (Meyer) bending load is not the gradient of a translation- and
-    rotation-invariant energy, so its discretisation error includes a net force and
-    torque (up to ~2 % of sum |F| with c0 = "rest"); on a free capsule in Stokes flow
-    these drive a spurious translation and rotation.  A load that is exactly balanced
-    (the shear forces, the variational bending force) is left unchanged to round-off.
-    """
-    n = x.shape[0]
-    xb0 = 0.0
-    xb1 = 0.0
-    xb2 = 0.0
-    f0 = 0.0
-    f1 = 0.0
-    f2 = 0.0
-    for i in range(n):
-        xb0 += x[i, 0]
-        xb1 += x[i, 1]
-        xb2 += x[i, 2]
-        f0 += force[i, 0]
-        f1 += force[i, 1]
-        f2 += force[i, 2]
-    xb0 /= n
-    xb1 /= n
-    xb2 /= n
-    f0 /= n
-    f1 /= n
-    f2 /= n
-    # torque T = sum r x (F - F0) and M = sum (|r|^2 I - r r^T), r = x - xbar
-    T = np.zeros(3)
-    M = np.zeros((3, 3))
-    for i in range(n):
-        r0 = x[i, 0] - xb0
-        r1 = x[i, 1] - xb1
-        r2 = x[i, 2] - xb2
-        g0 = force[i, 0] - f0
-        g1 = force[i, 1] - f1
-        g2 = force[i, 2] - f2
-        T[0] += r1 * g2 - r2 * g1
-        T[1] += r2 * g0 - r0 * g2
-        T[2] += r0 * g1 - r1 * g0
-        rr = r0 * r0 + r1 * r1 + r2 * r2
-        M[0, 0] += rr - r0 * r0
-        M[1, 1] += rr - r1 * r1
-        M[2, 2] += rr - r2 * r2
-        M[0, 1] -= r0 * r1
-        M[0, 2] -= r0 * r2
-        M[1, 2] -= r1 * r2
-    M[1, 0] = M[0, 1]
-    M[2, 0] = M[0, 2]
-    M[2, 1] = M[1, 2]
-    om = np.linalg.solve(M, T)   # sum r x (Omega x r) = M Omega
-    for i in range(n):
-        r0 = x[i, 0] - xb0
-        r1 = x[i, 1] - xb1
-        r2 = x[i, 2] - xb2
-        force[i, 0] -= f0 + om[1] * r2 - om[2] * r1
-        force[i, 1] -= f1 + om[2] * r0 - om[0] * r2
-        force[i, 2] -= f2 + om[0] * r1 - om[1] * r0
-
-
 
 
 # ----------------------------------------------------------------------------
@@ -793,23 +678,6 @@ def shear_forces(x, ref, law, force, lumped):
 
 
 @njit(cache=True)
-def lumped_areas(x, tri, lumped):
-    """Lumped P1 nodal areas (sum of A_t / 3) of the current surface, overwritten (serial:
-    diagnostics only)."""
-    for i in range(x.shape[0]):
-        lumped[i] = 0.0
-    for t in range(tri.shape[0]):
-        i0 = tri[t, 0]
-        i1 = tri[t, 1]
-        i2 = tri[t, 2]
-        cx, cy, cz = triangle_cross(x, i0, i1, i2)
-        a3 = 0.5 * math.sqrt(cx * cx + cy * cy + cz * cz) / 3.0
-        lumped[i0] += a3
-        lumped[i1] += a3
-        lumped[i2] += a3
-
-
-@njit(cache=True)
 def curvature_geometry(x, tri, geo, zi, wrap):
     """Meyer et al. (2003) discrete operators on the current surface, written to the
     :class:`CurvatureArrays` geo, all overwritten (twoH and gauss too; zi and wrap, the
@@ -850,20 +718,6 @@ def bending_energy(x, tri, bend):
     _curvature_par(x, tri, cot, amix, lap, nrm, nlen, deficit, twoH, gauss, ring_ptr, ring_tri,
                    ring_corner, tcross, tdot, tdbl, tamix)
     return _bending_energy_sum(kb, c0, amix, twoH, x.shape[0])
-
-
-@njit(cache=True)
-def triangle_invariants(x, tri, grad0, I1, I2):
-    """Per triangle I1 = tr C - 2, I2 = det C - 1 of C = F^T F, F = sum_a x_a b_a^T (the
-    arithmetic of shear_forces)."""
-    for t in range(tri.shape[0]):
-        f1x, f1y, f1z, f2x, f2y, f2z = _deformation_gradient(x, grad0, t, tri[t, 0], tri[t, 1],
-                                                             tri[t, 2])
-        c11 = f1x * f1x + f1y * f1y + f1z * f1z
-        c22 = f2x * f2x + f2y * f2y + f2z * f2z
-        c12 = f1x * f2x + f1y * f2y + f1z * f2z
-        I1[t] = c11 + c22 - 2.0
-        I2[t] = c11 * c22 - c12 * c12 - 1.0
 
 
 @njit(cache=True)

@@ -16,7 +16,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from capsule_fem.mesh.primitives import triangle_cross
+from capsule_fem.mesh.primitives import triangle_cross, triangle_edges
 
 
 class Reference(NamedTuple):
@@ -94,6 +94,24 @@ def _deformation_gradient(x, grad0, t, i0, i1, i2):
             x[i0, 0] * grad0[t, 0, 1] + x[i1, 0] * grad0[t, 1, 1] + x[i2, 0] * grad0[t, 2, 1],
             x[i0, 1] * grad0[t, 0, 1] + x[i1, 1] * grad0[t, 1, 1] + x[i2, 1] * grad0[t, 2, 1],
             x[i0, 2] * grad0[t, 0, 1] + x[i1, 2] * grad0[t, 1, 1] + x[i2, 2] * grad0[t, 2, 1])
+
+
+@njit(cache=True, inline="always")
+def _corner_geometry(abx, aby, abz, acx, acy, acz, bcx, bcy, bcz):
+    """From the edge vectors: c = ab x ac, dbl = |c| (twice the area), the corner dot
+    products d0, d1, d2 (cot of corner k = d_k / dbl) and the squared lengths q0, q1, q2 of
+    the edges opposite corners 0, 1, 2 (corners at a, b, c)."""
+    cx = aby * acz - abz * acy
+    cy = abz * acx - abx * acz
+    cz = abx * acy - aby * acx
+    dbl = math.sqrt(cx * cx + cy * cy + cz * cz)
+    d0 = abx * acx + aby * acy + abz * acz
+    d1 = -(abx * bcx + aby * bcy + abz * bcz)
+    d2 = acx * bcx + acy * bcy + acz * bcz
+    q0 = bcx * bcx + bcy * bcy + bcz * bcz
+    q1 = acx * acx + acy * acy + acz * acz
+    q2 = abx * abx + aby * aby + abz * abz
+    return cx, cy, cz, dbl, d0, d1, d2, q0, q1, q2
 
 
 @njit(cache=True)
@@ -200,26 +218,10 @@ def curvature_geometry(x, tri, geo, zi, wrap):
         ia = tri[t, 0]
         ib = tri[t, 1]
         ic = tri[t, 2]
-        abx = x[ib, 0] - x[ia, 0]
-        aby = x[ib, 1] - x[ia, 1]
-        abz = x[ib, 2] - x[ia, 2]
-        acx = x[ic, 0] - x[ia, 0]
-        acy = x[ic, 1] - x[ia, 1]
-        acz = x[ic, 2] - x[ia, 2]
-        bcx = x[ic, 0] - x[ib, 0]
-        bcy = x[ic, 1] - x[ib, 1]
-        bcz = x[ic, 2] - x[ib, 2]
-        cx = aby * acz - abz * acy
-        cy = abz * acx - abx * acz
-        cz = abx * acy - aby * acx
-        dbl = math.sqrt(cx * cx + cy * cy + cz * cz)  # twice the area
+        abx, aby, abz, acx, acy, acz, bcx, bcy, bcz = triangle_edges(x, ia, ib, ic)
+        cx, cy, cz, dbl, d0, d1, d2, q0, q1, q2 = _corner_geometry(abx, aby, abz, acx, acy, acz,
+                                                                   bcx, bcy, bcz)
         area = 0.5 * dbl
-        d0 = abx * acx + aby * acy + abz * acz
-        d1 = -(abx * bcx + aby * bcy + abz * bcz)
-        d2 = acx * bcx + acy * bcy + acz * bcz
-        q0 = bcx * bcx + bcy * bcy + bcz * bcz  # squared length opposite corner 0
-        q1 = acx * acx + acy * acy + acz * acz
-        q2 = abx * abx + aby * aby + abz * abz
         k0 = d0 / dbl
         k1 = d1 / dbl
         k2 = d2 / dbl

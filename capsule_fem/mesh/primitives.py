@@ -1,4 +1,4 @@
-"""Numba geometry of flat triangles: the one-triangle helper shared by the membrane,
+"""Numba geometry of flat triangles: the one-triangle helpers shared by the membrane,
 boundary-integral and step kernels (inlined, ``inline="always"``, so it costs what the
 hand-written lines it replaces cost), and the compiled surface sums behind
 ``geometry.enclosed_volume`` / ``volume_centroid`` / ``second_moment`` / ``surface_area``
@@ -19,6 +19,15 @@ def triangle_cross(x, i0, i1, i2):
     vy = x[i2, 1] - x[i0, 1]
     vz = x[i2, 2] - x[i0, 2]
     return uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+
+
+@njit(cache=True, inline="always")
+def triangle_edges(x, ia, ib, ic):
+    """The edge vectors x[ib] - x[ia], x[ic] - x[ia], x[ic] - x[ib] of the triangle
+    (ia, ib, ic), as a tuple of 9 floats."""
+    return (x[ib, 0] - x[ia, 0], x[ib, 1] - x[ia, 1], x[ib, 2] - x[ia, 2],
+            x[ic, 0] - x[ia, 0], x[ic, 1] - x[ia, 1], x[ic, 2] - x[ia, 2],
+            x[ic, 0] - x[ib, 0], x[ic, 1] - x[ib, 1], x[ic, 2] - x[ib, 2])
 
 
 # ---------------------------------------------------------------------------------------
