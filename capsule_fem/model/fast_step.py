@@ -160,25 +160,22 @@ class CompiledLoop:
         """What set the steps of the last :meth:`advance` (error control), by limit name."""
         return {name: int(c) for name, c in zip(self.limit_names, self.limit_counts) if c}
 
-    # the solver's warm start (StokesSolver._w_prev / _t_prev) in and out of the loop's arrays
+    # the solver's warm start (StokesSolver.warm_start: (k, 3N + 1) rows, solution then time)
+    # in and out of the loop's arrays
     def _load_warm_start(self) -> bool:
         W, T, counts = self.warm[0], self.warm[1], self.warm[2]
-        s = self.solver
-        if s._w_prev is None:
+        ws = self.solver.warm_start
+        if ws is None:
             counts[0] = 0
             return True
-        if s._t_prev is None:
+        if ws.ndim != 2 or ws.shape[1] != W.shape[1] + 1:
             return False      # no call times (a checkpoint before 0.3): the Python step
-        k = len(s._t_prev)
-        W[:k] = s._w_prev
-        T[:k] = s._t_prev
+        k = ws.shape[0]
+        W[:k] = ws[:, :-1]
+        T[:k] = ws[:, -1]
         counts[0] = k
         return True
 
     def _store_warm_start(self) -> None:
         W, T, k = self.warm[0], self.warm[1], int(self.warm[2][0])
-        s = self.solver
-        if k == 0:
-            s._w_prev = s._t_prev = None
-        else:
-            s._w_prev, s._t_prev = W[:k].copy(), T[:k].copy()
+        self.solver.set_warm_start(None if k == 0 else np.column_stack([W[:k], T[:k]]))
