@@ -152,54 +152,73 @@ def nodal_geometry(x, tris, w, a):
             a[i, 2] += c2 / 6.0
 
 
+@njit(cache=True, inline="always")
+def _by_component(x, out):
+    """out[k, j] = x[j, k]: the (N, 3) rows as three contiguous (N,) columns.  The pair loops
+    read the source node j's coordinates from these, so that the loop over j runs on unit-stride
+    arrays and compiles to vector instructions (about 4x faster than reading the (N, 3) rows
+    on an AVX2 machine); the arithmetic per pair is unchanged."""
+    for j in range(x.shape[0]):
+        out[0, j] = x[j, 0]
+        out[1, j] = x[j, 1]
+        out[2, j] = x[j, 2]
+
+
 @njit(cache=True, parallel=True, fastmath=True)
 def stokeslet_sum(x, g, out):
     """out_i = sum_{j != i} G(x_j - x_i) . g_j  (the bare N^2 point-Stokeslet sum)."""
     n = x.shape[0]
+    X = np.empty((3, n))
+    F = np.empty((3, n))
+    _by_component(x, X)
+    _by_component(g, F)
     for i in prange(n):
-        xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+        xi0 = X[0, i]; xi1 = X[1, i]; xi2 = X[2, i]
         s0 = 0.0; s1 = 0.0; s2 = 0.0
         for j in range(n):
-            r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
+            r0 = X[0, j] - xi0; r1 = X[1, j] - xi1; r2 = X[2, j] - xi2
             d2 = r0 * r0 + r1 * r1 + r2 * r2
             # the j == i term is excluded: d2 == 0 there, mask it branch-free
             inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
             inv = inv * (d2 != 0.0)
-            c = (r0 * g[j, 0] + r1 * g[j, 1] + r2 * g[j, 2]) * inv * inv * inv
-            s0 += g[j, 0] * inv + r0 * c
-            s1 += g[j, 1] * inv + r1 * c
-            s2 += g[j, 2] * inv + r2 * c
+            c = (r0 * F[0, j] + r1 * F[1, j] + r2 * F[2, j]) * inv * inv * inv
+            s0 += F[0, j] * inv + r0 * c
+            s1 += F[1, j] * inv + r1 * c
+            s2 += F[2, j] * inv + r2 * c
         out[i, 0] = s0; out[i, 1] = s1; out[i, 2] = s2
 
 
+# The double-layer pair loops below take the points X, area vectors A and density Q by
+# component ((3, N), :func:`_by_component`).
 @njit(cache=True, inline="always", fastmath=True)
-def _stresslet_factor(x, a, j, xi0, xi1, xi2):
+def _stresslet_factor(X, A, j, xi0, xi1, xi2):
     """(r, g) of one node pair of the vertex-rule double layer: r = x_j - x_i and the part that
     depends on the geometry only, g = -6 (r . a_j) / |r|^5 (0 at r = 0)."""
-    r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
+    r0 = X[0, j] - xi0; r1 = X[1, j] - xi1; r2 = X[2, j] - xi2
     d2 = r0 * r0 + r1 * r1 + r2 * r2
     inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
     inv = inv * (d2 != 0.0)
     inv2 = inv * inv
-    return r0, r1, r2, -6.0 * (r0 * a[j, 0] + r1 * a[j, 1] + r2 * a[j, 2]) * inv * inv2 * inv2
+    return r0, r1, r2, -6.0 * (r0 * A[0, j] + r1 * A[1, j] + r2 * A[2, j]) * inv * inv2 * inv2
 
 
 @njit(cache=True, inline="always", fastmath=True)
-def _stresslet_term(q, j, qi0, qi1, qi2, r0, r1, r2, g):
+def _stresslet_term(Q, j, qi0, qi1, qi2, r0, r1, r2, g):
     """(q_j - q_i) . T . a_j of one pair from its (r, g): r ((q_j - q_i) . r) g."""
-    c = ((q[j, 0] - qi0) * r0 + (q[j, 1] - qi1) * r1 + (q[j, 2] - qi2) * r2) * g
+    c = ((Q[0, j] - qi0) * r0 + (Q[1, j] - qi1) * r1 + (Q[2, j] - qi2) * r2) * g
     return r0 * c, r1 * c, r2 * c
 
 
 @njit(cache=True, inline="always", fastmath=True)
-def _stresslet_target(i, x, a, q):
-    """sum_{j != i} (q_j - q_i) . T(x_j - x_i) . a_j at node i, q (N, 3): one row of the
-    vertex-rule double layer (shared by stresslet_sum and the matrix-free GMRES operator)."""
-    xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+def _stresslet_target(i, X, A, Q):
+    """sum_{j != i} (q_j - q_i) . T(x_j - x_i) . a_j at node i: one row of the vertex-rule
+    double layer (shared by stresslet_sum and the matrix-free GMRES operator)."""
+    xi0 = X[0, i]; xi1 = X[1, i]; xi2 = X[2, i]
+    qi0 = Q[0, i]; qi1 = Q[1, i]; qi2 = Q[2, i]
     s0 = 0.0; s1 = 0.0; s2 = 0.0
-    for j in range(x.shape[0]):
-        r0, r1, r2, g = _stresslet_factor(x, a, j, xi0, xi1, xi2)
-        t0, t1, t2 = _stresslet_term(q, j, q[i, 0], q[i, 1], q[i, 2], r0, r1, r2, g)
+    for j in range(X.shape[1]):
+        r0, r1, r2, g = _stresslet_factor(X, A, j, xi0, xi1, xi2)
+        t0, t1, t2 = _stresslet_term(Q, j, qi0, qi1, qi2, r0, r1, r2, g)
         s0 += t0; s1 += t1; s2 += t2
     return s0, s1, s2
 
@@ -207,16 +226,19 @@ def _stresslet_target(i, x, a, q):
 @njit(cache=True, parallel=True, fastmath=True)
 def stresslet_sum(x, a, q, out):
     """out_i = sum_{j != i} (q_j - q_i) . T(x_j - x_i) . a_j   (vertex rule of K[q])."""
-    for i in prange(x.shape[0]):
-        out[i, 0], out[i, 1], out[i, 2] = _stresslet_target(i, x, a, q)
+    n = x.shape[0]
+    X = np.empty((3, n)); A = np.empty((3, n)); Q = np.empty((3, n))
+    _by_component(x, X); _by_component(a, A); _by_component(q, Q)
+    for i in prange(n):
+        out[i, 0], out[i, 1], out[i, 2] = _stresslet_target(i, X, A, Q)
 
 
 @njit(cache=True, inline="always", fastmath=True)
-def _stresslet_row(i, x, a, G):
+def _stresslet_row(i, X, A, G):
     """Row i of the pair weights: G[i, j] = g of :func:`_stresslet_factor`."""
-    xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
-    for j in range(x.shape[0]):
-        G[i, j] = _stresslet_factor(x, a, j, xi0, xi1, xi2)[3]
+    xi0 = X[0, i]; xi1 = X[1, i]; xi2 = X[2, i]
+    for j in range(X.shape[1]):
+        G[i, j] = _stresslet_factor(X, A, j, xi0, xi1, xi2)[3]
 
 
 @njit(cache=True, parallel=True, fastmath=True)
@@ -224,37 +246,44 @@ def stresslet_weights(x, a, G):
     """G[i, j] = -6 (r . a_j) / |r|^5, r = x_j - x_i (0 at j = i): the part of the vertex-rule
     double layer that depends on the geometry only, (N, N).  Computed once per solve, it makes
     every GMRES application of K a sum without square roots or divisions
-    (:func:`_stresslet_target_weights`): about half the cost of :func:`stresslet_sum` at 642
-    nodes, for N^2 doubles of memory (the dense matrix of K takes 9 N^2)."""
-    for i in prange(x.shape[0]):
-        _stresslet_row(i, x, a, G)
+    (:func:`_stresslet_target_weights`), for N^2 doubles of memory (the dense matrix of K
+    takes 9 N^2)."""
+    n = x.shape[0]
+    X = np.empty((3, n)); A = np.empty((3, n))
+    _by_component(x, X); _by_component(a, A)
+    for i in prange(n):
+        _stresslet_row(i, X, A, G)
 
 
 @njit(cache=True, inline="always", fastmath=True)
-def _stresslet_target_weights(i, x, G, q):
+def _stresslet_target_weights(i, X, G, Q):
     """:func:`_stresslet_target` with the geometry factor taken from G (stresslet_weights)."""
-    xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+    xi0 = X[0, i]; xi1 = X[1, i]; xi2 = X[2, i]
+    qi0 = Q[0, i]; qi1 = Q[1, i]; qi2 = Q[2, i]
     s0 = 0.0; s1 = 0.0; s2 = 0.0
-    for j in range(x.shape[0]):
-        t0, t1, t2 = _stresslet_term(q, j, q[i, 0], q[i, 1], q[i, 2], x[j, 0] - xi0, x[j, 1] - xi1,
-                                     x[j, 2] - xi2, G[i, j])
+    for j in range(X.shape[1]):
+        t0, t1, t2 = _stresslet_term(Q, j, qi0, qi1, qi2, X[0, j] - xi0, X[1, j] - xi1,
+                                     X[2, j] - xi2, G[i, j])
         s0 += t0; s1 += t1; s2 += t2
     return s0, s1, s2
 
 
 @njit(cache=True, inline="always", fastmath=True)
-def _stresslet_target_fill(i, x, a, G, q):
+def _stresslet_target_fill(i, X, A, G, Q):
     """:func:`_stresslet_target_weights` after computing row i of G (the first GMRES
     application of a solve fills G, the later ones read it)."""
-    _stresslet_row(i, x, a, G)
-    return _stresslet_target_weights(i, x, G, q)
+    _stresslet_row(i, X, A, G)
+    return _stresslet_target_weights(i, X, G, Q)
 
 
 @njit(cache=True, parallel=True, fastmath=True)
 def stresslet_sum_weights(x, G, q, out):
     """:func:`stresslet_sum` through the weights G of :func:`stresslet_weights`."""
-    for i in prange(x.shape[0]):
-        out[i, 0], out[i, 1], out[i, 2] = _stresslet_target_weights(i, x, G, q)
+    n = x.shape[0]
+    X = np.empty((3, n)); Q = np.empty((3, n))
+    _by_component(x, X); _by_component(q, Q)
+    for i in prange(n):
+        out[i, 0], out[i, 1], out[i, 2] = _stresslet_target_weights(i, X, G, Q)
 
 
 @njit(cache=True, parallel=True, fastmath=True)
@@ -283,7 +312,7 @@ def stresslet_matrix(x, a, mat):
         mat[3 * i + 2, 3 * i] = -d02; mat[3 * i + 2, 3 * i + 1] = -d12; mat[3 * i + 2, 3 * i + 2] = -d22
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True)
 def _self_target(i, x, tris, rule, f, nu, ci, vertex_rule):
     """Self-triangle correction of node i for the density f - ci nu (see
     stokeslet_self_correction); vertex_rule = False leaves out the vertex-rule subtraction
@@ -501,20 +530,36 @@ def normal_load(f, nu, c):
 
 
 @njit(cache=True, inline="always", fastmath=True)
-def _point_sum(x, wf, wn, xi0, xi1, xi2, ci, j0, j1):
-    """sum_{j0 <= j < j1} G(x_j - x_i) . (wf_j - ci wn_j)  (no coincident node in the range)."""
+def _point_sum(X, WF, WN, xi0, xi1, xi2, ci):
+    """sum_{j: x_j != x_i} G(x_j - x_i) . (wf_j - ci wn_j) over all nodes (X, WF, WN by
+    component, (3, N)); the coincident target is masked branch-free, as in stokeslet_sum, so
+    that the whole loop runs on vector instructions."""
     s0 = 0.0; s1 = 0.0; s2 = 0.0
-    for j in range(j0, j1):
-        r0 = x[j, 0] - xi0; r1 = x[j, 1] - xi1; r2 = x[j, 2] - xi2
-        inv = 1.0 / np.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-        g0 = wf[j, 0] - ci * wn[j, 0]
-        g1 = wf[j, 1] - ci * wn[j, 1]
-        g2 = wf[j, 2] - ci * wn[j, 2]
+    for j in range(X.shape[1]):
+        r0 = X[0, j] - xi0; r1 = X[1, j] - xi1; r2 = X[2, j] - xi2
+        d2 = r0 * r0 + r1 * r1 + r2 * r2
+        inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
+        inv = inv * (d2 != 0.0)
+        g0 = WF[0, j] - ci * WN[0, j]
+        g1 = WF[1, j] - ci * WN[1, j]
+        g2 = WF[2, j] - ci * WN[2, j]
         cc = (r0 * g0 + r1 * g1 + r2 * g2) * inv * inv * inv
         s0 += g0 * inv + r0 * cc
         s1 += g1 * inv + r1 * cc
         s2 += g2 * inv + r2 * cc
     return s0, s1, s2
+
+
+@njit(cache=True, inline="always", fastmath=True)
+def _point_term(X, WF, WN, xi0, xi1, xi2, ci, j):
+    """The term of node j (x_j != x_i) in :func:`_point_sum`."""
+    r0 = X[0, j] - xi0; r1 = X[1, j] - xi1; r2 = X[2, j] - xi2
+    inv = 1.0 / np.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    g0 = WF[0, j] - ci * WN[0, j]
+    g1 = WF[1, j] - ci * WN[1, j]
+    g2 = WF[2, j] - ci * WN[2, j]
+    cc = (r0 * g0 + r1 * g1 + r2 * g2) * inv * inv * inv
+    return g0 * inv + r0 * cc, g1 * inv + r1 * cc, g2 * inv + r2 * cc
 
 
 @njit(cache=True, parallel=True, fastmath=True)
@@ -542,30 +587,32 @@ def single_layer(surf, f, load, rule, near, skip, out):
     else:
         normal_field(w, a, subtract == 1, nu)
         normal_load(f, nu, c)
-    # pre-weighted densities: the pair loop then costs the floor's arithmetic + 3 FMAs
-    wf = np.empty((n, 3))
-    wn = np.empty((n, 3))
+    # pre-weighted densities (by component, like the points: see _by_component): the pair
+    # loop then costs the floor's arithmetic + 3 FMAs
+    X = np.empty((3, n))
+    wf = np.empty((3, n))
+    wn = np.empty((3, n))
+    _by_component(x, X)
     for j in range(n):
         for k in range(3):
-            wf[j, k] = w[j] * f[j, k]
-            wn[j, k] = w[j] * nu[j, k]
+            wf[k, j] = w[j] * f[j, k]
+            wn[k, j] = w[j] * nu[j, k]
     if near[1].shape[0] > 0:               # NearRule.tc: any near triangles
         near_points(x, tris, f, nu, near)
     for i in prange(n):
-        xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+        xi0 = X[0, i]; xi1 = X[1, i]; xi2 = X[2, i]
         ci = c[i]
-        s0 = 0.0; s1 = 0.0; s2 = 0.0
-        # point sum over the nodes not in skip_node[skip_ptr[i]:skip_ptr[i+1]] (sorted): the target,
+        # point sum over the nodes not in skip_node[skip_ptr[i]:skip_ptr[i+1]]: the target,
         # and with ring_skipped its 1-ring too -- the vertex rule over its self and near
         # triangles gives those nodes exactly their lumped weight, which the corrections would
-        # subtract again (so they subtract nothing for them)
-        start = 0
+        # subtract again (so they subtract nothing for them).  Summed as all nodes minus the
+        # skipped ones: one unbroken loop over j vectorises, eight short ones do not (2-3x).
+        s0, s1, s2 = _point_sum(X, wf, wn, xi0, xi1, xi2, ci)
         for e in range(skip_ptr[i], skip_ptr[i + 1]):
-            t0, t1, t2 = _point_sum(x, wf, wn, xi0, xi1, xi2, ci, start, skip_node[e])
-            s0 += t0; s1 += t1; s2 += t2
-            start = skip_node[e] + 1
-        t0, t1, t2 = _point_sum(x, wf, wn, xi0, xi1, xi2, ci, start, n)
-        s0 += t0; s1 += t1; s2 += t2
+            j = skip_node[e]
+            if j != i:
+                t0, t1, t2 = _point_term(X, wf, wn, xi0, xi1, xi2, ci, j)
+                s0 -= t0; s1 -= t1; s2 -= t2
         a0, a1, a2 = _self_target(i, x, tris, rule, f, nu, ci, not ring_skipped)
         b0, b1, b2 = _near_target(i, x, near, f, nu, ci, ring_skipped)
         out[i, 0] = s0 + a0 + b0; out[i, 1] = s1 + a1 + b1; out[i, 2] = s2 + a2 + b2
@@ -909,16 +956,17 @@ def deflated_operator(op, ku, u, out):
 
 
 @njit(cache=True, inline="always")
-def _deflated_apply(op, mat, u, ku, out, fill):
+def _deflated_apply(op, mat, u, ku, out, fill, XA):
     """out = (I - kappa (D - N + P)) u, with K[u] by one of three forms of ``mat``: the dense
     matrix of K (3N, 3N); the pair weights G of stresslet_weights (N, N), filled by this call
     when ``fill``; or None, the matrix-free stresslet sum (Numba compiles one branch per type
-    of mat).  ku is scratch (3N,).  Inlined, so that its prange loops become parallel loops of
-    the caller (calling a separately compiled parallel kernel from compiled code slowed every
-    later parallel launch under the OpenMP layer)."""
+    of mat).  ku is scratch (3N,); XA = (X, A, Q): the points and area vectors of op by
+    component and scratch for u's (:func:`_by_component`, (3, N) each).  Inlined, so that its
+    prange loops become parallel loops of the caller (calling a separately compiled parallel
+    kernel from compiled code slowed every later parallel launch under the OpenMP layer)."""
     x, a3, a, nv, w, V, kappa = op         # DeflatedOperator
+    X, A, Q = XA
     n = x.shape[0]
-    q = u.reshape((n, 3))   # views of the flat (3N,) vectors
     kq = ku.reshape((n, 3))
     if mat is not None:
         m3 = u.shape[0]
@@ -928,15 +976,18 @@ def _deflated_apply(op, mat, u, ku, out, fill):
                 for j in range(m3):
                     acc += mat[i, j] * u[j]
                 ku[i] = acc
-        elif fill:
-            for i in prange(n):
-                kq[i, 0], kq[i, 1], kq[i, 2] = _stresslet_target_fill(i, x, a3, mat, q)
         else:
-            for i in prange(n):
-                kq[i, 0], kq[i, 1], kq[i, 2] = _stresslet_target_weights(i, x, mat, q)
+            _by_component(u.reshape((n, 3)), Q)
+            if fill:
+                for i in prange(n):
+                    kq[i, 0], kq[i, 1], kq[i, 2] = _stresslet_target_fill(i, X, A, mat, Q)
+            else:
+                for i in prange(n):
+                    kq[i, 0], kq[i, 1], kq[i, 2] = _stresslet_target_weights(i, X, mat, Q)
     else:
+        _by_component(u.reshape((n, 3)), Q)
         for i in prange(n):
-            kq[i, 0], kq[i, 1], kq[i, 2] = _stresslet_target(i, x, a3, q)
+            kq[i, 0], kq[i, 1], kq[i, 2] = _stresslet_target(i, X, A, Q)
     deflated_operator(op, ku, u, out)
 
 
@@ -985,10 +1036,14 @@ def gmres_deflated(op, mat, b, x0, tol, restart, max_iterations, sol):
     sol[:] = x0
     ku = np.empty(m3)
     r = np.empty(m3)
+    n = m3 // 3
+    XA = (np.empty((3, n)), np.empty((3, n)), np.empty((3, n)))
+    _by_component(op[0], XA[0])
+    _by_component(op[1], XA[1])
     total = 0
     fill = True
     while True:
-        _deflated_apply(op, mat, sol, ku, r, fill)
+        _deflated_apply(op, mat, sol, ku, r, fill, XA)
         fill = False
         for i in range(m3):
             r[i] = b[i] - r[i]
@@ -1008,7 +1063,7 @@ def gmres_deflated(op, mat, b, x0, tol, restart, max_iterations, sol):
         converged = False
         for k in range(m):
             wk = Q[k + 1]
-            _deflated_apply(op, mat, Q[k], ku, wk, False)
+            _deflated_apply(op, mat, Q[k], ku, wk, False, XA)
             total += 1
             for j in range(k + 1):  # modified Gram-Schmidt
                 hj = _vdot(Q[j], wk)
