@@ -22,8 +22,11 @@ uninstrumented):
   other     shortest edge, dt, event landing, history copies, marker projection, loop
 Compiled: the same steps by the compiled inner loop (capsule_fem.model.fast_step), continuing the
 run, timed in batches of ``advance`` calls with no event in between.
-Floor: the bare N^2 point-Stokeslet sum over the same nodes (``_bim_kernels.stokeslet_sum``,
-the floor of benchmarks/stokes.py), timed in the same run at the same thread count.
+Floor: the bare N^2 point-Stokeslet sum over the same nodes (``capsule_fem.stokes._kernels.
+stokeslet_sum``, the floor of benchmarks/stokes.py), timed in the same run at the same thread
+count.  It reads the nodes by component, so its inner loop vectorises; ``x rows`` gives the
+ratio to the same sum reading (N, 3) rows (benchmarks/_floor_rows.py), the floor of the
+performance report up to its section 9.
 
 Timing: after a warm-up (Numba compile / cache load reported separately, then 30 steps so
 AB2 is past its Heun start and GMRES is warm-started), ``batches`` batches of steps; the
@@ -208,12 +211,14 @@ def split_steps(st: Stepper, steps: int, batches: int):
     return best, float(np.mean(its))
 
 
-def floor_time(x, batch_time):
+def floor_time(x, batch_time, rows=False):
     from capsule_fem.stokes import _kernels as bk
+    from _floor_rows import stokeslet_sum_rows
     x = np.ascontiguousarray(x)
     g = 0.01 * np.sin(2.0 * x[:, [1, 2, 0]])
     out = np.zeros_like(x)
-    return per_call(lambda: bk.stokeslet_sum(x, g, out), batch_time)
+    kernel = stokeslet_sum_rows if rows else bk.stokeslet_sum
+    return per_call(lambda: kernel(x, g, out), batch_time)
 
 
 def first_call_times():
@@ -268,13 +273,14 @@ def main(argv):
         print(f"===== Numba threads: {nth}; load average {os.getloadavg()[0]:.2f}")
         print(f"{'nodes':>6} {'lam':>4} {'step ms min/med':>17} {'floor ms':>9} {'x floor':>7} "
               f"{'membr':>7} {'solve':>7} {'update':>7} {'guards':>7} {'other':>7} {'its':>5} "
-              f"{'compiled ms min/med':>19} {'x floor':>7}")
+              f"{'compiled ms min/med':>19} {'x floor':>7} {'rows ms':>8} {'x rows':>7}")
         for level in levels:
             for lam in (1.0, 5.0):
                 st = Stepper(level, lam)
                 for _ in range(30 if level < 4 else 5):
                     st.step()
                 tf = floor_time(st.model.nodes(st.state), batch_time / 3)
+                tr = floor_time(st.model.nodes(st.state), batch_time / 3, rows=True)
                 tstep = time_steps(st, batch_time, batches)
                 n_split = max(3, tstep[2])
                 parts, its = split_steps(st, n_split, max(3, batches // 2))
@@ -283,12 +289,14 @@ def main(argv):
                       f"{tf[0] * 1e3:9.4f} {tstep[0] / tf[0]:7.2f} "
                       + " ".join(f"{parts[k] * 1e3:7.3f}" for k in ("membrane", "solve", "update",
                                                                    "guards", "other"))
-                      + f" {its:5.1f} {tc[0] * 1e3:9.3f}/{tc[1] * 1e3:9.3f} {tc[0] / tf[0]:7.2f}",
+                      + f" {its:5.1f} {tc[0] * 1e3:9.3f}/{tc[1] * 1e3:9.3f} {tc[0] / tf[0]:7.2f}"
+                      f" {tr[0] * 1e3:8.4f} {tc[0] / tr[0]:7.2f}",
                       flush=True)
         print("(ms per step; step: min/median over batches of the uninstrumented Python loop; x floor: "
               "step min / floor min; parts: instrumented pass, min over batches; its: mean GMRES "
               "iterations per step; compiled: the compiled inner loop continuing the same run, "
-              "min/median over batches, and its min / floor min)\n")
+              "min/median over batches, and its min / floor min; rows ms, x rows: the (N, 3)-rows "
+              "floor's min, and compiled min / it)\n")
     numba.set_num_threads(nth_max)
 
 

@@ -156,8 +156,8 @@ def nodal_geometry(x, tris, w, a):
 def _by_component(x, out):
     """out[k, j] = x[j, k]: the (N, 3) rows as three contiguous (N,) columns.  The pair loops
     read the source node j's coordinates from these, so that the loop over j runs on unit-stride
-    arrays and compiles to vector instructions (about 4x faster than reading the (N, 3) rows
-    on an AVX2 machine); the arithmetic per pair is unchanged."""
+    arrays and compiles to vector instructions (measured in docs/reports/performance.md,
+    section 10); the arithmetic per pair is unchanged."""
     for j in range(x.shape[0]):
         out[0, j] = x[j, 0]
         out[1, j] = x[j, 1]
@@ -606,7 +606,7 @@ def single_layer(surf, f, load, rule, near, skip, out):
         # and with ring_skipped its 1-ring too -- the vertex rule over its self and near
         # triangles gives those nodes exactly their lumped weight, which the corrections would
         # subtract again (so they subtract nothing for them).  Summed as all nodes minus the
-        # skipped ones: one unbroken loop over j vectorises, eight short ones do not (2-3x).
+        # skipped ones: one unbroken loop over j vectorises, eight short ones do not.
         s0, s1, s2 = _point_sum(X, wf, wn, xi0, xi1, xi2, ci)
         for e in range(skip_ptr[i], skip_ptr[i + 1]):
             j = skip_node[e]
