@@ -164,6 +164,14 @@ def _by_component(x, out):
         out[2, j] = x[j, 2]
 
 
+@njit(cache=True, inline="always")
+def _inverse_distance(d2):
+    """1 / sqrt(d2), and 0 at d2 == 0 (a coincident pair), without a branch, so that the pair
+    loops that call it stay vectorisable."""
+    inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
+    return inv * (d2 != 0.0)
+
+
 @njit(cache=True, parallel=True, fastmath=True)
 def stokeslet_sum(x, g, out):
     """out_i = sum_{j != i} G(x_j - x_i) . g_j  (the bare N^2 point-Stokeslet sum)."""
@@ -178,9 +186,7 @@ def stokeslet_sum(x, g, out):
         for j in range(n):
             r0 = X[0, j] - xi0; r1 = X[1, j] - xi1; r2 = X[2, j] - xi2
             d2 = r0 * r0 + r1 * r1 + r2 * r2
-            # the j == i term is excluded: d2 == 0 there, mask it branch-free
-            inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
-            inv = inv * (d2 != 0.0)
+            inv = _inverse_distance(d2)   # the j == i term is excluded: d2 == 0 there
             c = (r0 * F[0, j] + r1 * F[1, j] + r2 * F[2, j]) * inv * inv * inv
             s0 += F[0, j] * inv + r0 * c
             s1 += F[1, j] * inv + r1 * c
@@ -196,8 +202,7 @@ def _stresslet_factor(X, A, j, xi0, xi1, xi2):
     depends on the geometry only, g = -6 (r . a_j) / |r|^5 (0 at r = 0)."""
     r0 = X[0, j] - xi0; r1 = X[1, j] - xi1; r2 = X[2, j] - xi2
     d2 = r0 * r0 + r1 * r1 + r2 * r2
-    inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
-    inv = inv * (d2 != 0.0)
+    inv = _inverse_distance(d2)
     inv2 = inv * inv
     return r0, r1, r2, -6.0 * (r0 * A[0, j] + r1 * A[1, j] + r2 * A[2, j]) * inv * inv2 * inv2
 
@@ -538,8 +543,7 @@ def _point_sum(X, WF, WN, xi0, xi1, xi2, ci):
     for j in range(X.shape[1]):
         r0 = X[0, j] - xi0; r1 = X[1, j] - xi1; r2 = X[2, j] - xi2
         d2 = r0 * r0 + r1 * r1 + r2 * r2
-        inv = 1.0 / np.sqrt(d2 + (d2 == 0.0))
-        inv = inv * (d2 != 0.0)
+        inv = _inverse_distance(d2)
         g0 = WF[0, j] - ci * WN[0, j]
         g1 = WF[1, j] - ci * WN[1, j]
         g2 = WF[2, j] - ci * WN[2, j]
@@ -548,18 +552,6 @@ def _point_sum(X, WF, WN, xi0, xi1, xi2, ci):
         s1 += g1 * inv + r1 * cc
         s2 += g2 * inv + r2 * cc
     return s0, s1, s2
-
-
-@njit(cache=True, inline="always", fastmath=True)
-def _point_term(X, WF, WN, xi0, xi1, xi2, ci, j):
-    """The term of node j (x_j != x_i) in :func:`_point_sum`."""
-    r0 = X[0, j] - xi0; r1 = X[1, j] - xi1; r2 = X[2, j] - xi2
-    inv = 1.0 / np.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-    g0 = WF[0, j] - ci * WN[0, j]
-    g1 = WF[1, j] - ci * WN[1, j]
-    g2 = WF[2, j] - ci * WN[2, j]
-    cc = (r0 * g0 + r1 * g1 + r2 * g2) * inv * inv * inv
-    return g0 * inv + r0 * cc, g1 * inv + r1 * cc, g2 * inv + r2 * cc
 
 
 @njit(cache=True, parallel=True, fastmath=True)
@@ -611,7 +603,9 @@ def single_layer(surf, f, load, rule, near, skip, out):
         for e in range(skip_ptr[i], skip_ptr[i + 1]):
             j = skip_node[e]
             if j != i:
-                t0, t1, t2 = _point_term(X, wf, wn, xi0, xi1, xi2, ci, j)
+                t0, t1, t2 = stokeslet_dot(X[0, j] - xi0, X[1, j] - xi1, X[2, j] - xi2,
+                                           wf[0, j] - ci * wn[0, j], wf[1, j] - ci * wn[1, j],
+                                           wf[2, j] - ci * wn[2, j])
                 s0 -= t0; s1 -= t1; s2 -= t2
         a0, a1, a2 = _self_target(i, x, tris, rule, f, nu, ci, not ring_skipped)
         b0, b1, b2 = _near_target(i, x, near, f, nu, ci, ring_skipped)
