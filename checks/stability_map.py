@@ -62,13 +62,14 @@ BEND_TOP, BEND_BOTTOM = 6.4, 0.025
 
 
 VISCOSITY_RATIO = [1.0]   # lambda of every trial (--viscosity-ratio sets it)
+SCHEME = ["ab2"]          # time.scheme of every trial (--scheme sets it)
 
 
 def _scene(level, ca, kb, dt_factor, bending_dt_factor, steps=STEPS):
     d = scene_dict({"capsule.mesh_level": level, "flow.capillary_number": ca,
                     "membrane.bending_modulus": kb, "time.dt_factor": dt_factor,
                     "time.bending_dt_factor": bending_dt_factor,
-                    "flow.viscosity_ratio": VISCOSITY_RATIO[0]})
+                    "flow.viscosity_ratio": VISCOSITY_RATIO[0], "time.scheme": SCHEME[0]})
     dt, l_min = rest_dt(d)
     t_end = steps * dt
     d["time"]["t_end"] = t_end
@@ -83,7 +84,8 @@ def trial(level, ca, kb, dt_factor, bending_dt_factor, runs: Path) -> dict:
     d, dt, l_min = _scene(level, ca, kb, dt_factor, bending_dt_factor)
     lam = VISCOSITY_RATIO[0]
     out = runs / (f"L{level}_Ca{ca:g}_kB{kb:g}_f{dt_factor:.4g}_b{bending_dt_factor:.4g}"
-                  + ("" if lam == 1.0 else f"_lam{lam:g}"))
+                  + ("" if lam == 1.0 else f"_lam{lam:g}")
+                  + ("" if SCHEME[0] == "ab2" else f"_{SCHEME[0]}"))
     r = run_case(out.name, d, out, cpu_budget_s=300.0)
     r.update(level=level, Ca=ca, kB=kb, viscosity_ratio=lam, dt_factor=dt_factor, bending_dt_factor=bending_dt_factor,
              dt=dt, l_min=l_min)
@@ -252,7 +254,10 @@ def main(argv=None):
     ap.add_argument("--runs", default="runs/checks/stab")
     ap.add_argument("--viscosity-ratio", type=float, default=1.0,
                     help="lambda of every trial (default 1, the base case)")
+    ap.add_argument("--scheme", choices=("ab2", "ab3"), default="ab2",
+                    help="time.scheme of every trial (default ab2)")
     args = ap.parse_args(argv)
+    SCHEME[0] = args.scheme
     if not (math.isfinite(args.viscosity_ratio) and args.viscosity_ratio > 0.0):
         ap.error(f"--viscosity-ratio must be a finite positive number, got {args.viscosity_ratio}")
     VISCOSITY_RATIO[0] = args.viscosity_ratio

@@ -59,8 +59,11 @@ def _same_run(a, b):
     {"flow__viscosity_ratio": 0.2, "time__volume_correction": False},
     {"time__tolerance": 1e-4},                              # error control, its caps
     {"time__tolerance": 1e-5, "flow__viscosity_ratio": 5.0, "membrane__bending_modulus": 0.2},
+    {"time__scheme": "ab3"},                                # AB3, fixed rule
+    {"time__scheme": "ab3", "time__tolerance": 1e-5},       # AB3, its controller and caps
+    {"time__scheme": "ab3", "time__tolerance": 1e-5, "flow__viscosity_ratio": 5.0},
 ], ids=["default", "neo-hookean-no-correction", "max_dt-no-bending", "lambda5", "lambda0.2-no-correction",
-        "tolerance", "tolerance-lambda5"])
+        "tolerance", "tolerance-lambda5", "ab3", "ab3-tolerance", "ab3-tolerance-lambda5"])
 def test_compiled_loop_equals_python_loop_bitwise(over, tmp_path, monkeypatch):
     sc = _scene(**over)
     sa = _run(sc, tmp_path / "compiled", "compiled", monkeypatch)

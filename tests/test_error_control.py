@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from helpers.convergence import assert_order
+from helpers.crash import assert_same_diagnostics, crash_then_resume
 
 from capsule_fem.mesh.topology import shortest_edge
 from capsule_fem.model.scene import parse_scene
 from capsule_fem.rundir.checkpoint import load_checkpoint
-from capsule_fem.rundir.diagnostics import read_diagnostics
 from capsule_fem.run.runner import run
 from capsule_fem.stepping import control
 from capsule_fem.stepping.integrators import AB2
@@ -158,25 +158,10 @@ def test_tighter_tolerance_takes_more_steps_and_is_more_accurate(tmp_path, fine_
 def test_resume_with_tolerance_is_bit_identical(reference_run, tmp_path):
     ref, ref_summary = reference_run
     out = tmp_path / "crashed"
-
-    class Crash(RuntimeError):
-        pass
-
-    def crash_at(run_, rec):
-        if rec["t"] >= 0.45 - 1e-12:
-            raise Crash()
-
-    with pytest.raises(Crash):
-        run(_scene(), out, quiet=True, on_record=crash_at)
-    ck = load_checkpoint(out / "checkpoint.npz")
+    ck, s = crash_then_resume(_scene(), out, 0.45)
     assert ck["t"] == pytest.approx(0.3)
     assert "ab2_v_prev2" in ck["arrays"]        # the controller's state is in the checkpoint
-    s = run(_scene(), out, resume=True, quiet=True)
-    a, b = read_diagnostics(ref / "diagnostics.h5"), read_diagnostics(out / "diagnostics.h5")
-    assert len(b["t"]) == len(a["t"])
-    for key in a:
-        # the same operations on the same numbers: bitwise equal
-        assert np.array_equal(a[key], b[key], equal_nan=True), key
+    assert_same_diagnostics(ref, out)
     assert s["steps"] == ref_summary["steps"]
     fa = load_checkpoint(ref / "checkpoint.npz")["state"]
     fb = load_checkpoint(out / "checkpoint.npz")["state"]

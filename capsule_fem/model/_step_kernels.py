@@ -92,6 +92,18 @@ from capsule_fem.stepping.compiled import (
     propose_step as _propose_step,
 )
 from capsule_fem.stepping.compiled import (
+    ab3_advance as _ab3_advance,
+)
+from capsule_fem.stepping.compiled import (
+    ab3_weights as _ab3_weights,
+)
+from capsule_fem.stepping.compiled import (
+    propose_step3 as _propose_step3,
+)
+from capsule_fem.stepping.compiled import (
+    third_difference_rows as _third_difference_rows,
+)
+from capsule_fem.stepping.compiled import (
     second_difference_rows as _second_difference_rows,
 )
 from capsule_fem.stokes.compiled import (
@@ -284,26 +296,30 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
     control.land_in_equal_steps; the controller's kernels themselves).
 
     x (N, 3): the state, advanced in place.  rule: (Ca, dt_factor, kB, bending_dt_factor,
-    max_dt, volume_correction, tolerance, (safety, grow, shrink, start_fraction)), the
-    time_step rule, the model and the controller.  guard: (tri, edges, V0,
+    max_dt, volume_correction, tolerance, (safety, grow, shrink, start_fraction), order), the
+    time_step rule, the model, the controller and the scheme (order 2: AB2; 3: AB3, whose
+    second step is AB2's, with the order-3 controller).  guard: (tri, edges, V0,
     A0, max_volume_change, max_area_change, oscillation_ratio, oscillation_steps, n_old,
     n_new, vn, res), Guards.check and the AB2 oscillation guard.  hist: (v_prev, dv_prev,
-    dt_prev, have_dv_prev, streak, v_prev2, dt_prev2, limit_counts): AB2's history (arrays
-    in/out; v_prev2 and dt_prev2 <= 0 (none) only under a tolerance) and the count of the
-    steps each limit set (control.LIMIT_NAMES order; added to).  work: (f, u, s, uinf, area, x_new, x_mid, dv, v)
+    dt_prev, have_dv_prev, streak, v_prev2, dt_prev2, limit_counts, v_prev3, dt_prev3): the
+    history (arrays in/out; v_prev2, dt_prev2 (<= 0: none) under AB3 or a tolerance, v_prev3,
+    dt_prev3 under AB3 with a tolerance) and the count of the steps each limit set
+    (control.LIMIT_NAMES order; added to).  work: (f, u, s, uinf, area, x_new, x_mid, dv, v)
     (N, 3) scratch.  ``dt_prev`` <= 0 means no history (the first step is Heun's).
 
     Returns (t, steps, dt of the last step, status, dt_prev, have_dv_prev, streak,
-    evaluations, lands, dt_prev2).  Status LANDED: the last step landed on t_event (``lands``) or t
+    evaluations, lands, dt_prev2, dt_prev3).  Status LANDED: the last step landed on t_event (``lands``) or t
     reached t_stop; MAX_STEPS; GUARD: a guard (Guards.check or the oscillation guard) would
     raise on the next step, which is NOT taken: x, t and the history are those before it
     (the caller repeats it in Python, which raises the same error with its message); also
     when a GMRES solve of the step stopped at max_iterations (the Python step repeats it,
     with its warning)."""
-    ca, dt_factor, kb, bending_dt_factor, max_dt, volume_correction, tolerance, controller = rule
+    ca, dt_factor, kb, bending_dt_factor, max_dt, volume_correction, tolerance, controller, order = rule
     safety, grow, shrink, start_fraction = controller
     tri, edges, V0, A0, max_dv, max_da, osc_ratio, osc_steps, n_old, n_new, vn, res = guard
-    v_prev, dv_prev, dt_prev, have_dv, streak, v_prev2, dt_prev2, limit_counts = hist
+    v_prev, dv_prev, dt_prev, have_dv, streak, v_prev2, dt_prev2, limit_counts, v_prev3, dt_prev3 = hist
+    keep2 = tolerance > 0.0 or order == 3     # v_prev2 kept (the controller's, or AB3's)
+    keep3 = tolerance > 0.0 and order == 3    # v_prev3 kept (AB3's controller)
     f, u, s, uinf, area, rhs, x_new, x_mid, dv, v = work
     velocity_work = (f, u, s, uinf, area, rhs)
     max_iterations = 0
@@ -351,7 +367,16 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
             v[i, 1] = u[i, 1]
             v[i, 2] = u[i, 2]
         code = cap_code
-        if tolerance > 0.0:      # propose_step, then land_in_equal_steps
+        if tolerance > 0.0 and order == 3:   # AB3.propose, then land_in_equal_steps
+            have_d3 = dt_prev3 > 0.0
+            d3_norm = 0.0
+            if have_d3:
+                d3_norm = _third_difference_rows(v, v_prev, v_prev2, v_prev3, dt_prev, dt_prev2,
+                                                 dt_prev3)
+            h_proposed, code = _propose_step3(dt, cap_code, d3_norm, have_d3, dt_prev, dt_prev2,
+                                              tolerance, safety, grow, shrink, start_fraction)
+            h, step_lands = _land_in_equal_steps(t, h_proposed, t_event)
+        elif tolerance > 0.0:    # propose_step, then land_in_equal_steps
             have_d2 = dt_prev2 > 0.0
             d2_norm = 0.0
             if have_d2:
@@ -385,12 +410,18 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
                 for k in range(3):
                     x_new[i, k] = x[i, k] + hh * (v[i, k] + u[i, k])
             step_evaluations = 2
-        else:                    # ab2_coefficients; AB2._advance; AB2._watch_oscillation
-            r = h / dt_prev
-            b0 = 1.0 + 0.5 * r
-            b1 = -0.5 * r
-            dmax, vmax = _ab2_advance(x.reshape(n3), v.reshape(n3), v_prev.reshape(n3), h, b0,
-                                      b1, x_new.reshape(n3), dv.reshape(n3))
+        else:                    # AB2 (ab2_coefficients; AB2._advance) or AB3._advance3;
+            if order == 3 and dt_prev2 > 0.0:     # then AB2._watch_oscillation
+                c0, c1, c2 = _ab3_weights(h, dt_prev, dt_prev2)
+                dmax, vmax = _ab3_advance(x.reshape(n3), v.reshape(n3), v_prev.reshape(n3),
+                                          v_prev2.reshape(n3), c0, c1, c2, x_new.reshape(n3),
+                                          dv.reshape(n3))
+            else:
+                r = h / dt_prev
+                b0 = 1.0 + 0.5 * r
+                b1 = -0.5 * r
+                dmax, vmax = _ab2_advance(x.reshape(n3), v.reshape(n3), v_prev.reshape(n3), h, b0,
+                                          b1, x_new.reshape(n3), dv.reshape(n3))
             step_evaluations = 1
             if have_dv:
                 big = dmax > osc_ratio * vmax
@@ -419,14 +450,17 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
         if abs(vol / V0 - 1.0) > max_dv or abs(ar / A0 - 1.0) > max_da:
             status = GUARD
             break
-        # accept: the state, t, the history (under a tolerance v_prev2, dt_prev2 = v_prev,
-        # dt_prev first), the limit that set the step
-        if tolerance > 0.0:
+        # accept: the state, t, the history (v_prev3 = v_prev2, then v_prev2 = v_prev where
+        # kept), the limit that set the step
+        if keep3:
+            if dt_prev2 > 0.0:
+                v_prev3[:, :] = v_prev2
+            dt_prev3 = dt_prev2
+        if keep2:
             if dt_prev > 0.0:
-                for i in range(n):
-                    for k in range(3):
-                        v_prev2[i, k] = v_prev[i, k]
+                v_prev2[:, :] = v_prev
             dt_prev2 = dt_prev
+        if tolerance > 0.0:
             limit_counts[code] += 1
         for i in range(n):
             for k in range(3):
@@ -455,4 +489,4 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
         W[:, :] = W_saved
         T[:] = T_saved
         counts[0] = counts[1]
-    return t, steps, h_last, status, dt_prev, have_dv, streak, evaluations, lands, dt_prev2
+    return t, steps, h_last, status, dt_prev, have_dv, streak, evaluations, lands, dt_prev2, dt_prev3

@@ -1,4 +1,4 @@
-"""The compiled inner loop: AB2 steps of an elastic capsule, from t to the next
+"""The compiled inner loop: AB2 (or AB3) steps of an elastic capsule, from t to the next
 observer / checkpoint / progress event, in one Numba call.
 
 What runs compiled (`capsule_fem.model._step_kernels.advance_ab2`), per step, exactly as the
@@ -15,7 +15,7 @@ degenerate, flipped and folded triangles, volume and area bounds).  Observers (a
 the energy guard), checkpoints and progress stay in Python, at the event times, as today.
 
 Where it applies (:func:`unsupported`; anything else runs today's Python loop): an elastic
-capsule (law skalak or neo-hookean, not a drop); ``time.scheme = "ab2"``, with the fixed rule
+capsule (law skalak or neo-hookean, not a drop); ``time.scheme = "ab2"`` or ``"ab3"``, with the fixed rule
 or error control (``time.tolerance > 0``: v_n first, then the controller's step and the
 landing in equal steps, by the kernels that capsule_fem.stepping.control calls); the default direct formulation, the dense backend and the "vertex"
 single-layer rule, any viscosity ratio (:meth:`StokesSolver.compiled_single_layer` or
@@ -59,8 +59,8 @@ def unsupported(scene, model) -> str | None:
     """Why the compiled loop does not apply to this scene and model (None: it does)."""
     if model.is_drop:
         return "a drop (membrane.law = \"tension\")"
-    if scene.time.scheme != "ab2":
-        return f'time.scheme = "{scene.time.scheme}" (the compiled loop is AB2)'
+    if scene.time.scheme not in ("ab2", "ab3"):
+        return f'time.scheme = "{scene.time.scheme}" (the compiled loop is AB2 or AB3)'
     if model.solver.compiled_single_layer() is None and model.solver.compiled_second_kind() is None:
         return ("a Stokes solver other than the direct formulation with the dense backend and the "
                 "vertex single-layer rule (another formulation, single-layer rule or backend)")
@@ -80,7 +80,8 @@ class CompiledLoop:
         self.rule = (float(model.capillary_number), float(sc.dt_factor), float(model.bending_modulus),
                      float(sc.bending_dt_factor), float(sc.max_dt), bool(model.volume_correction),
                      float(sc.tolerance), (float(control.SAFETY), float(control.GROW),
-                                           float(control.SHRINK), float(control.START_FRACTION)))
+                                           float(control.SHRINK), float(control.START_FRACTION)),
+                     3 if sc.scheme == "ab3" else 2)
         self.limit_names = control.LIMIT_NAMES
         self.limit_counts = np.zeros(len(control.LIMIT_NAMES), np.int64)
         from capsule_fem.stepping.compiled import OSCILLATION_RATIO, OSCILLATION_STEPS
@@ -132,7 +133,8 @@ class CompiledLoop:
         `capsule_fem.model._step_kernels.advance_ab2`), the integrator's history taken over
         and handed back.  Returns (new state (a new array), t, steps, dt of the last step,
         lands, guard): ``guard`` True when the next step would trip a guard (not taken)."""
-        v_prev, dt_prev, dv_prev, streak, v_prev2, dt_prev2 = integrator.loop_state()
+        v_prev, dt_prev, dv_prev, streak, v_prev2, dt_prev2, *older = integrator.loop_state()
+        v_prev3, dt_prev3 = older if older else (None, None)
         n = self.n
         if self.second is not None and not self._load_warm_start():
             return np.array(state), float(t), 0, 0.0, False, True   # a legacy warm start
@@ -141,19 +143,25 @@ class CompiledLoop:
         have_dv = dv_prev is not None
         dvp = np.array(dv_prev, dtype=np.float64, order="C") if have_dv else np.zeros((n, 3))
         vp2 = np.zeros((n, 3)) if v_prev2 is None else np.array(v_prev2, dtype=np.float64, order="C")
+        vp3 = np.zeros((n, 3)) if v_prev3 is None else np.array(v_prev3, dtype=np.float64, order="C")
         self.limit_counts[:] = 0
         hist = (vp, dvp, -1.0 if dt_prev is None else float(dt_prev), have_dv, int(streak),
-                vp2, -1.0 if dt_prev2 is None else float(dt_prev2), self.limit_counts)
+                vp2, -1.0 if dt_prev2 is None else float(dt_prev2), self.limit_counts,
+                vp3, -1.0 if dt_prev3 is None else float(dt_prev3))
         (t_new, steps, h, status, dt_new, have_dv, streak, evals,
-         lands, dt_new2) = self._kernels.advance_ab2(x, float(t), float(t_event), float(t_stop), int(max_steps),
+         lands, dt_new2, dt_new3) = self._kernels.advance_ab2(x, float(t), float(t_event), float(t_stop), int(max_steps),
                                                      self.rule, self._guard, hist, self.membrane, self.stokes,
                                                      self.second, self.mat, self.warm, self.work)
         if self.second is not None:
             self._store_warm_start()
         if steps > 0 or v_prev is not None:
+            older = {}
+            if dt_new3 > 0.0:      # AB3's controller only
+                older = {"v_prev3": vp3, "dt_prev3": dt_new3}
             integrator.set_loop_state(vp if dt_new > 0.0 else None, dt_new if dt_new > 0.0 else None,
                                       dvp if have_dv else None, streak, evals,
-                                      vp2 if dt_new2 > 0.0 else None, dt_new2 if dt_new2 > 0.0 else None)
+                                      vp2 if dt_new2 > 0.0 else None, dt_new2 if dt_new2 > 0.0 else None,
+                                      **older)
         return x, float(t_new), int(steps), float(h), bool(lands), status == self._kernels.GUARD
 
     def limits_taken(self) -> dict:

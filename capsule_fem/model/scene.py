@@ -83,7 +83,7 @@ __all__ = ["SceneError", "Scene", "CapsuleSection", "MembraneSection", "FlowSect
 SHAPES = ("sphere", "prolate", "oblate")
 LAWS = ("skalak", "neo-hookean", "tension")
 FLOWS = ("simple-shear", "planar-extension")
-SCHEMES = ("ab2", "rk2")
+SCHEMES = ("ab2", "ab3", "rk2")
 
 # accuracy = "..." (top-level key): the defaults each preset sets, {section: {key: value}};
 # chosen from the measured speed-accuracy map (docs/reports/performance.md, section 5) and
@@ -446,10 +446,12 @@ class TimeSection(_Section):
         description="Time step factor: dt = dt_factor Ca l_min, with l_min the shortest edge "
                     "of the current mesh (in units of a); 0.02 is the paper's value.",
         json_schema_extra={"allowed": "a finite number in (0, 1e3]"})
-    scheme: Literal["ab2", "rk2"] = Field(
+    scheme: Literal["ab2", "ab3", "rk2"] = Field(
         "ab2",
         description="Time integrator: \"ab2\", variable-step second-order Adams-Bashforth (one "
-                    "velocity evaluation per step); \"rk2\", Heun's method (two).")
+                    "velocity evaluation per step); \"ab3\", third order (one evaluation, "
+                    "longer steps at a given accuracy, smaller stability caps; runs in the "
+                    "Python loop); \"rk2\", Heun's method (two).")
     bending_dt_factor: float = Field(
         0.2,
         description="Cap from the bending stiffness: dt <= bending_dt_factor Ca l_min^3 / kB "
@@ -481,13 +483,15 @@ class TimeSection(_Section):
     tolerance: float = Field(
         0.0,
         description="Error-controlled stepping when > 0: the bound on the estimated local error "
-                    "of the node positions per unit time (AB3 - AB2 difference, largest over the "
+                    "of the node positions per unit time (AB3 - AB2 difference under scheme ab2, "
+                    "AB4 - AB3 under ab3; largest over the "
                     "nodes), in units of a per 1/gammadot; dt_factor and bending_dt_factor then "
-                    "cap the step (stability) and default to 0.08 and 0.4 at viscosity_ratio 1, "
+                    "cap the step (stability) and default to 0.08 and 0.4 at viscosity_ratio 1 "
+                    "(x 6/11 under ab3), "
                     "scaled with the viscosity ratio (x (1 + lambda) / 2 below 1, x (1 + 0.4 "
                     "(lambda - 1)) above, held from lambda 20 on). 0 = the fixed rule "
                     "dt = dt_factor Ca l_min.",
-        json_schema_extra={"allowed": "a finite number >= 0 (0 = fixed rule); needs scheme = \"ab2\""})
+        json_schema_extra={"allowed": "a finite number >= 0 (0 = fixed rule); needs scheme = \"ab2\" or \"ab3\""})
 
     @model_validator(mode="before")
     @classmethod
@@ -497,7 +501,7 @@ class TimeSection(_Section):
         Scene._tolerance_caps); the resolved scene lists them, so a resume reproduces the run."""
         if _positive_tolerance(data):
             from capsule_fem.stepping.control import tolerance_caps
-            dt_factor, bending_dt_factor = tolerance_caps(1.0)
+            dt_factor, bending_dt_factor = tolerance_caps(1.0, data.get("scheme", "ab2"))
             data = {"dt_factor": dt_factor, "bending_dt_factor": bending_dt_factor, **data}
         return data
 
@@ -505,9 +509,9 @@ class TimeSection(_Section):
     @classmethod
     def _tol(cls, v: float, info: ValidationInfo) -> float:
         v = _non_negative(v, note=" (0 = fixed rule)")
-        if v > 0 and info.data.get("scheme", "ab2") != "ab2":
-            raise ValueError(f'> 0 needs scheme = "ab2" (the error estimate is that of AB2), got '
-                             f'scheme = "{info.data["scheme"]}"')
+        if v > 0 and info.data.get("scheme", "ab2") not in ("ab2", "ab3"):
+            raise ValueError(f'> 0 needs scheme = "ab2" or "ab3" (the error estimates are those of '
+                             f'Adams-Bashforth), got scheme = "{info.data["scheme"]}"')
         return v
 
     @field_validator("t_end", "dt_factor", "bending_dt_factor", "max_volume_change",
@@ -597,7 +601,7 @@ class Scene(BaseModel):
         if isinstance(lam, bool) or not isinstance(lam, (int, float)) or not (0.0 < lam < float("inf")):
             return data      # the flow table's own check reports it
         from capsule_fem.stepping.control import tolerance_caps
-        dt_factor, bending_dt_factor = tolerance_caps(float(lam))
+        dt_factor, bending_dt_factor = tolerance_caps(float(lam), data["time"].get("scheme", "ab2"))
         return {**data, "time": {"dt_factor": dt_factor, "bending_dt_factor": bending_dt_factor,
                                  **data["time"]}}
 

@@ -33,7 +33,7 @@ from capsule_fem.rundir.names import (
     SUMMARY,
     VTK_DIR,
 )
-from capsule_fem.stepping.control import land_in_equal_steps, propose_step
+from capsule_fem.stepping.control import land_in_equal_steps
 from capsule_fem.stepping.guards import Guards, InstabilityError
 from capsule_fem.stepping.integrators import make_integrator
 from capsule_fem.stepping.timestep import land_on_event, time_step
@@ -53,9 +53,11 @@ OUTPUT_FLUSH_S = 2.0
 COMPILED_CHUNK_S = 0.25
 
 
-# the error controller's part of the AB2 history (v_{n-2}, h_{n-2}), stored in the
-# checkpoint's extra arrays under these names (absent under the fixed rule)
-_CONTROLLER_ARRAYS = {"v_prev2": "ab2_v_prev2", "dt_prev2": "ab2_dt_prev2"}
+# the history beyond (v_{n-1}, h_{n-1}), stored in the checkpoint's extra arrays under these
+# names: v_{n-2}, h_{n-2} of AB2's error controller and of AB3, v_{n-3}, h_{n-3} of AB3's
+# error controller (absent where the scheme keeps none; the names predate AB3)
+_CONTROLLER_ARRAYS = {"v_prev2": "ab2_v_prev2", "dt_prev2": "ab2_dt_prev2",
+                      "v_prev3": "ab3_v_prev3", "dt_prev3": "ab3_dt_prev3"}
 
 
 def _controller_arrays(history: dict) -> dict:
@@ -64,9 +66,12 @@ def _controller_arrays(history: dict) -> dict:
 
 
 def _controller_history(arrays: dict) -> dict:
-    if arrays.get("ab2_v_prev2") is None:
-        return {}
-    return {"v_prev2": arrays["ab2_v_prev2"], "dt_prev2": float(arrays["ab2_dt_prev2"])}
+    out = {}
+    for v, dt in (("v_prev2", "dt_prev2"), ("v_prev3", "dt_prev3")):
+        if arrays.get(_CONTROLLER_ARRAYS[v]) is not None:
+            out[v] = arrays[_CONTROLLER_ARRAYS[v]]
+            out[dt] = float(arrays[_CONTROLLER_ARRAYS[dt]])
+    return out
 
 
 class Snapshot(NamedTuple):
@@ -219,8 +224,7 @@ class Segment:
             # v_n first: the error estimate of the step depends on h through a known
             # polynomial, so the controller picks h before the step (no rejections)
             v = self.integ.velocity_at(model.state_velocity, state, t)
-            dt_ad, limit = propose_step(dt_ad, limit, self.integ.second_difference_norm(v),
-                                        self.integ.dt_prev, self.tolerance)
+            dt_ad, limit = self.integ.propose(dt_ad, limit, v, self.tolerance)
             self.limits[limit] = self.limits.get(limit, 0) + 1
             h, lands = land_in_equal_steps(t, dt_ad, t_ev)
         else:

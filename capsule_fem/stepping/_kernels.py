@@ -135,12 +135,48 @@ def ab2_advance(x, v, v_prev, dt, b0, b1, x_new, dv):
     return dmax, vmax
 
 
+@njit(cache=True)
+def ab3_weights(h, h1, h2):
+    """integrators.ab3_coefficients: (c0, c1, c2), the integral over [0, h] of the parabola
+    through (0, v_n), (-h1, v_{n-1}), (-h1 - h2, v_{n-2})."""
+    hh = h * h
+    h3 = hh * h / 3.0
+    c0 = (h3 + 0.5 * (2.0 * h1 + h2) * hh + h1 * (h1 + h2) * h) / (h1 * (h1 + h2))
+    c1 = -(h3 + 0.5 * (h1 + h2) * hh) / (h1 * h2)
+    c2 = (h3 + 0.5 * h1 * hh) / ((h1 + h2) * h2)
+    return c0, c1, c2
+
+
+@njit(cache=True)
+def ab3_advance(x, v, v_prev, v_prev2, c0, c1, c2, x_new, dv):
+    """x_new = x + ((c0 v + c1 v_prev) + c2 v_prev2) and dv = v - v_prev (flat arrays of one
+    length); returns (max |dv|, max |v|)."""
+    dmax = 0.0
+    vmax = 0.0
+    for i in range(x.shape[0]):
+        x_new[i] = x[i] + ((c0 * v[i] + c1 * v_prev[i]) + c2 * v_prev2[i])
+        d = v[i] - v_prev[i]
+        dv[i] = d
+        dmax = max(dmax, abs(d))
+        vmax = max(vmax, abs(v[i]))
+    return dmax, vmax
+
+
 # ---------------------------------------------------------------------------------------
 # The error controller of capsule_fem.stepping.control, as kernels that the Python loop
 # (through control's functions) and the compiled loop (model.fast_step) both call, so the two
 # choose bitwise the same steps.  Step codes: control.LIMIT_NAMES[code].
 # ---------------------------------------------------------------------------------------
 TOLERANCE, GROWTH, SHRINK, START, SHEAR, BENDING, MAX_DT = 0, 1, 2, 3, 4, 5, 6
+
+
+@njit(cache=True, inline="always")
+def _larger_norm(best, s):
+    """max(best, sqrt(s)), NaN once either is NaN (a NaN row makes the whole norm NaN)."""
+    r = math.sqrt(s)
+    if r != r or best != best:
+        return math.nan
+    return r if r > best else best
 
 
 @njit(cache=True)
@@ -153,11 +189,7 @@ def second_difference_rows(v, v1, v2, h1, h2):
         for k in range(v.shape[1]):
             d = ((v[i, k] - v1[i, k]) / h1 - (v1[i, k] - v2[i, k]) / h2) / (h1 + h2)
             s += d * d
-        r = math.sqrt(s)
-        if r != r:
-            return r
-        if r > best:
-            best = r
+        best = _larger_norm(best, s)
     return best
 
 
@@ -171,28 +203,94 @@ def error_step(d2_norm, h1, tolerance, safety):
     return 2.0 * c / (b + math.sqrt(b * b + 4.0 * c / 3.0))
 
 
-@njit(cache=True)
-def propose_step(cap, cap_code, d2_norm, have_d2, h_prev, tolerance, safety, grow, shrink, start_fraction):
-    """control.propose_step with codes: (h, code); h_prev <= 0 means no previous step."""
-    if h_prev <= 0.0:
-        h = start_fraction * cap
-        code = START
-    elif not have_d2:
-        h = min(h_prev, grow * h_prev)
-        code = START
-    else:
-        h = error_step(d2_norm, h_prev, tolerance, safety)
-        code = TOLERANCE
-        if h > grow * h_prev:
-            h = grow * h_prev
-            code = GROWTH
-        elif h < shrink * h_prev:
-            h = shrink * h_prev
-            code = SHRINK
+@njit(cache=True, inline="always")
+def _limited(h, cap, cap_code, h_prev, grow, shrink):
+    """The ratio limits [shrink, grow] x h_prev on an error-set step h, then the cap."""
+    code = TOLERANCE
+    if h > grow * h_prev:
+        h = grow * h_prev
+        code = GROWTH
+    elif h < shrink * h_prev:
+        h = shrink * h_prev
+        code = SHRINK
     if cap <= h:
         h = cap
         code = cap_code
     return h, code
+
+
+@njit(cache=True, inline="always")
+def _start(cap, cap_code, h_prev, grow, start_fraction):
+    """The steps before the estimate exists: START_FRACTION of the cap, then the last step."""
+    if h_prev <= 0.0:
+        h = start_fraction * cap
+    else:
+        h = min(h_prev, grow * h_prev)
+    code = START
+    if cap <= h:
+        h = cap
+        code = cap_code
+    return h, code
+
+
+@njit(cache=True)
+def propose_step(cap, cap_code, d2_norm, have_d2, h_prev, tolerance, safety, grow, shrink, start_fraction):
+    """control.propose_step with codes: (h, code); h_prev <= 0 means no previous step."""
+    if h_prev <= 0.0 or not have_d2:
+        return _start(cap, cap_code, h_prev, grow, start_fraction)
+    return _limited(error_step(d2_norm, h_prev, tolerance, safety), cap, cap_code, h_prev, grow,
+                    shrink)
+
+
+# ---------------------------------------------------------------------------------------
+# AB3 (control's order-3 functions): the AB4 - AB3 estimate from the third divided difference
+# ---------------------------------------------------------------------------------------
+@njit(cache=True)
+def third_difference_rows(v, v1, v2, v3, h1, h2, h3):
+    """max over the rows of |d3|, the third divided difference of v at t_n, t_n - h1,
+    t_n - h1 - h2, t_n - h1 - h2 - h3 (v, v1, v2, v3 (rows, 3)); NaN if any row is NaN."""
+    best = 0.0
+    for i in range(v.shape[0]):
+        s = 0.0
+        for k in range(v.shape[1]):
+            a = (v[i, k] - v1[i, k]) / h1
+            b = (v1[i, k] - v2[i, k]) / h2
+            c = (v2[i, k] - v3[i, k]) / h3
+            d = ((a - b) / (h1 + h2) - (b - c) / (h2 + h3)) / (h1 + h2 + h3)
+            s += d * d
+        best = _larger_norm(best, s)
+    return best
+
+
+@njit(cache=True)
+def error_step3(d3_norm, h1, h2, tolerance, safety):
+    """control.error_step3: the largest h with est3(h) / h <= safety tolerance, i.e. the root
+    of |d3| (h^3 / 4 + (2 h1 + h2) h^2 / 3 + h1 (h1 + h2) h / 2) = safety tolerance (a convex
+    increasing cubic: Newton from the smallest one-term bound converges from above)."""
+    if d3_norm <= 0.0 or not math.isfinite(d3_norm):
+        return math.inf if d3_norm == 0.0 else 0.0
+    c = safety * tolerance / d3_norm
+    a2 = (2.0 * h1 + h2) / 3.0
+    a1 = 0.5 * h1 * (h1 + h2)
+    h = min((4.0 * c) ** (1.0 / 3.0), math.sqrt(c / a2), c / a1)
+    for _ in range(60):
+        g = ((0.25 * h + a2) * h + a1) * h - c
+        dg = (0.75 * h + 2.0 * a2) * h + a1
+        step = g / dg
+        h -= step
+        if step <= 1e-15 * h:
+            break
+    return h
+
+
+@njit(cache=True)
+def propose_step3(cap, cap_code, d3_norm, have_d3, h_prev, h_prev2, tolerance, safety, grow, shrink,
+                  start_fraction):
+    """control.propose_step for AB3: (h, code); h_prev <= 0 means no previous step."""
+    if h_prev <= 0.0 or not have_d3:
+        return _start(cap, cap_code, h_prev, grow, start_fraction)
+    return _limited(error_step3(d3_norm, h_prev, h_prev2, tolerance, safety), cap, cap_code, h_prev,
+                    grow, shrink)
 
 
 @njit(cache=True)

@@ -1,6 +1,6 @@
 """Public handles on the per-step kernels of this subpackage, for compiled inner loops built
 in higher layers (capsule_fem.model.fast_step): the guards' fused scan and its result codes,
-the AB2 combination, the oscillation guard's constants and the error controller's kernels
+the AB2 and AB3 combinations, the oscillation guard's constants and the error controller's kernels
 (step proposal, landing, the second difference; the functions of :mod:`.control` call them).  The Python loop uses the same
 kernels (Guards.check, AB2._advance), so a compiled loop calling these does the same
 arithmetic."""
@@ -16,10 +16,14 @@ from ._kernels import (
            OK,
            SHEAR,
            ab2_advance,
+           ab3_advance,
+           ab3_weights,
            guard_scan,
            land_in_equal_steps,
            propose_step,
+           propose_step3,
            second_difference_rows,
+           third_difference_rows,
 )
 from .guards import OSCILLATION_RATIO, OSCILLATION_STEPS
 
@@ -35,8 +39,12 @@ __all__ = [
            "OSCILLATION_STEPS",
            "SHEAR",
            "ab2_advance",
+           "ab3_advance",
+           "ab3_weights",
            "guard_scan",
            "land_in_equal_steps",
            "propose_step",
+           "propose_step3",
            "second_difference_rows",
+           "third_difference_rows",
 ]

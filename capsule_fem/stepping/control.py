@@ -55,6 +55,23 @@ checks [1/2, 2] on one capsule run (the benchmark runs were not checked).
 
 The controller's state is the integrator's history (v_{n-1}, v_{n-2}, h1, h2), which the
 checkpoint holds; a resumed run is bit-identical to an uninterrupted one.
+
+Third order (``time.scheme = "ab3"``): the AB4 - AB3 estimate
+-------------------------------------------------------------
+AB3 integrates the parabola through v_n, v_{n-1}, v_{n-2}; AB4 the cubic through those and
+v_{n-3}.  They differ by the third divided difference
+``d3 = [v_n, v_{n-1}, v_{n-2}, v_{n-3}]`` times ``int_0^h s (s + h1) (s + h1 + h2) ds``::
+
+    est3(h) = |d3| (h^4 / 4 + (2 h1 + h2) h^3 / 3 + h1 (h1 + h2) h^2 / 2)
+
+the leading term of AB3's local error (``d3 -> v^(3) / 6``; at constant step (3/8) h^4
+x^(4)).  The tolerance means the same (est3 / h, error per unit time); the a priori step is
+the root of the convex cubic ``|d3| (h^3 / 4 + ...) = SAFETY tolerance`` (Newton from above,
+:func:`error_step3`), then the same ratio limits and caps.  The first three steps (no third
+difference yet) follow the start rule.  AB3's real stability interval is 6/11 of AB2's, so
+its default caps are AB2's times AB3_CAP_SCALE = 6/11 (measured: docs/reports/stability.md
+section 6).  Its error per unit time falls as h^3 instead of h^2, so where the tolerance,
+not a cap, would set AB2's step, AB3's steps are longer at the same accuracy.
 """
 from __future__ import annotations
 
@@ -64,7 +81,8 @@ from . import _kernels as _k
 
 __all__ = ["LIMIT_NAMES", "SAFETY", "GROW", "SHRINK", "START_FRACTION", "TOLERANCE_DT_FACTOR",
            "TOLERANCE_BENDING_DT_FACTOR", "viscosity_cap_scale", "tolerance_caps", "second_difference_norm", "error_estimate",
-           "error_step", "propose_step", "land_in_equal_steps"]
+           "error_step", "propose_step", "land_in_equal_steps", "third_difference_norm",
+           "error_estimate3", "error_step3", "propose_step3", "AB3_CAP_SCALE"]
 
 # what set a step, by the controller kernels' codes (stepping._kernels: TOLERANCE = 0, ...)
 LIMIT_NAMES = ("tolerance", "growth", "shrink", "start", "shear", "bending", "max_dt")
@@ -78,6 +96,10 @@ START_FRACTION = 0.25
 # level 2, [0.67, 0.8) at level 3, [0.57, 0.67) at level 4)
 TOLERANCE_DT_FACTOR = 0.08
 TOLERANCE_BENDING_DT_FACTOR = 0.4
+# AB3's caps: its real stability interval is [-6/11, 0] against AB2's [-1, 0] (constant
+# step), so the AB2 caps times 6/11 keep AB2's margin to the limit; measured for AB3 in
+# docs/reports/stability.md section 6
+AB3_CAP_SCALE = 6.0 / 11.0
 # the lambda range over which viscosity_cap_scale was measured (stability.md section 4b)
 _SCALE_MEASURED_UP_TO = 20.0
 
@@ -101,11 +123,11 @@ def viscosity_cap_scale(viscosity_ratio: float) -> float:
     return 1.0 + 0.4 * (min(lam, _SCALE_MEASURED_UP_TO) - 1.0)
 
 
-def tolerance_caps(viscosity_ratio: float = 1.0) -> tuple[float, float]:
+def tolerance_caps(viscosity_ratio: float = 1.0, scheme: str = "ab2") -> tuple[float, float]:
     """(dt_factor, bending_dt_factor) that cap an error-controlled step when the scene gives
     neither: TOLERANCE_DT_FACTOR and TOLERANCE_BENDING_DT_FACTOR times
-    :func:`viscosity_cap_scale`."""
-    g = viscosity_cap_scale(viscosity_ratio)
+    :func:`viscosity_cap_scale`, times AB3_CAP_SCALE for ``scheme = "ab3"``."""
+    g = viscosity_cap_scale(viscosity_ratio) * (AB3_CAP_SCALE if scheme == "ab3" else 1.0)
     return TOLERANCE_DT_FACTOR * g, TOLERANCE_BENDING_DT_FACTOR * g
 
 
@@ -142,6 +164,40 @@ def propose_step(cap: float, cap_limit: str, d2_norm: float | None, h_prev: floa
                               0.0 if d2_norm is None else float(d2_norm), d2_norm is not None,
                               -1.0 if h_prev is None else float(h_prev), float(tolerance),
                               SAFETY, GROW, SHRINK, START_FRACTION)
+    return float(h), LIMIT_NAMES[code]
+
+
+def third_difference_norm(v, v1, v2, v3, h1: float, h2: float, h3: float) -> float:
+    """max over rows of |d3|, the third divided difference of (v, v1, v2, v3) at t_n, t_n - h1,
+    t_n - h1 - h2, t_n - h1 - h2 - h3 ((rows, 3) float arrays; compiled)."""
+    arrays = [np.ascontiguousarray(a, dtype=np.float64) for a in (v, v1, v2, v3)]
+    arrays = [a.reshape(a.shape[0], -1) for a in arrays]
+    return float(_k.third_difference_rows(*arrays, float(h1), float(h2), float(h3)))
+
+
+def error_estimate3(d3_norm: float, h: float, h1: float, h2: float) -> float:
+    """est3(h) = |d3| (h^4 / 4 + (2 h1 + h2) h^3 / 3 + h1 (h1 + h2) h^2 / 2): the local error
+    of an AB3 step of size h (the AB4 - AB3 difference)."""
+    return d3_norm * (h ** 4 / 4.0 + (2.0 * h1 + h2) * h ** 3 / 3.0 + 0.5 * h1 * (h1 + h2) * h * h)
+
+
+def error_step3(d3_norm: float, h1: float, h2: float, tolerance: float,
+                safety: float = SAFETY) -> float:
+    """The largest h with error_estimate3(d3_norm, h, h1, h2) / h <= safety * tolerance."""
+    return float(_k.error_step3(float(d3_norm), float(h1), float(h2), float(tolerance),
+                                float(safety)))
+
+
+def propose_step3(cap: float, cap_limit: str, d3_norm: float | None, h_prev: float | None,
+                  h_prev2: float | None, tolerance: float) -> tuple[float, str]:
+    """:func:`propose_step` for AB3: the step from the order-3 estimate (``d3_norm`` None
+    before three steps, and then the start rule)."""
+    have = d3_norm is not None
+    h, code = _k.propose_step3(float(cap), LIMIT_NAMES.index(cap_limit),
+                               float(d3_norm) if have else 0.0, have,
+                               -1.0 if h_prev is None else float(h_prev),
+                               -1.0 if h_prev2 is None else float(h_prev2), float(tolerance),
+                               SAFETY, GROW, SHRINK, START_FRACTION)
     return float(h), LIMIT_NAMES[code]
 
 

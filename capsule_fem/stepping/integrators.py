@@ -14,10 +14,13 @@ Integrators (one small interface, :class:`Integrator`)
   (t_n, v_n)).  The constant-step coefficients (3/2, -1/2) would drop to first
   order whenever dt changes.  The first step (no history) is a Heun (RK2) step, so
   it keeps second order.  One velocity evaluation per step afterwards.
+* :class:`AB3` -- third-order Adams-Bashforth with variable step (the integral of the
+  parabola through v_n, v_{n-1}, v_{n-2}; :func:`ab3_coefficients`); a Heun first step and
+  an AB2 second step start it.  One evaluation per step, smaller stability limits.
 * :class:`RK2` -- Heun's method, two evaluations per step; a second scheme for
   comparison.
 
-Both keep their history in plain arrays returned by ``history()`` and restored by
+All keep their history in plain arrays returned by ``history()`` and restored by
 ``restore()``, so a checkpoint can hold it and a resumed run continues bit-identically.
 
 Under error control (``time.tolerance > 0``, ``AB2(error_control=True)``) AB2 also keeps
@@ -36,7 +39,8 @@ import numpy as np
 from . import _kernels as _sk
 from .guards import OSCILLATION_RATIO, OSCILLATION_STEPS, InstabilityError
 
-__all__ = [ "Integrator", "AB2", "RK2", "make_integrator", "ab2_coefficients",]
+__all__ = ["Integrator", "AB2", "AB3", "RK2", "SCHEMES", "make_integrator", "ab2_coefficients",
+           "ab3_coefficients"]
 
 
 def ab2_coefficients(dt: float, dt_prev: float) -> tuple[float, float]:
@@ -114,6 +118,17 @@ class AB2(Integrator):
         self._pending = (x, t, v)
         return v
 
+    def difference_norm(self, v) -> float | None:
+        """The divided difference the error estimate of this scheme uses (AB2: the second)."""
+        return self.second_difference_norm(v)
+
+    def propose(self, cap: float, cap_limit: str, v, tolerance: float) -> tuple[float, str]:
+        """The error-controlled step from v_n = ``v`` and the history, under ``cap``:
+        (h, what set it) (:func:`capsule_fem.stepping.control.propose_step`)."""
+        from .control import propose_step
+        return propose_step(cap, cap_limit, self.second_difference_norm(v), self.dt_prev,
+                            tolerance)
+
     def second_difference_norm(self, v) -> float | None:
         """max over rows of |d2| from v_n = ``v`` and the history (None before two steps)."""
         if self.v_prev2 is None:
@@ -125,13 +140,17 @@ class AB2(Integrator):
         return second_difference_norm(v[:k], self.v_prev[:k], self.v_prev2[:k], self.dt_prev,
                                       self.dt_prev2)
 
-    def step(self, f, x, t, dt):
+    def _velocity(self, f, x, t):
+        """v_n: the one :meth:`velocity_at` evaluated for this (x, t), else f(x, t)."""
         pending, self._pending = self._pending, None
         if pending is not None and pending[0] is x and pending[1] == t:
-            v = pending[2]
-        else:
-            v = f(x, t)
-            self.evaluations += 1
+            return pending[2]
+        v = f(x, t)
+        self.evaluations += 1
+        return v
+
+    def step(self, f, x, t, dt):
+        v = self._velocity(f, x, t)
         if self.error_control:
             self.v_prev2, self.dt_prev2 = self.v_prev, self.dt_prev
         if self.v_prev is None:
@@ -237,13 +256,141 @@ class AB2(Integrator):
         self._pending = None
 
 
+def ab3_coefficients(dt: float, dt_prev: float, dt_prev2: float) -> tuple[float, float, float]:
+    """Weights (c0, c1, c2) of v_n, v_{n-1}, v_{n-2} in x_{n+1} = x_n + c0 v_n + c1 v_{n-1}
+    + c2 v_{n-2}: the integral over [0, h] of the parabola through (0, v_n), (-h1, v_{n-1}),
+    (-h1 - h2, v_{n-2}), h = dt, h1 = dt_prev, h2 = dt_prev2 (at constant step h (23, -16, 5) /
+    12).  A compiled kernel, the one the compiled loop calls."""
+    c0, c1, c2 = _sk.ab3_weights(float(dt), float(dt_prev), float(dt_prev2))
+    return float(c0), float(c1), float(c2)
+
+
+class AB3(AB2):
+    """Variable-step third-order Adams-Bashforth: the first step is Heun's, the second AB2's,
+    then x_{n+1} = x_n + c0 v_n + c1 v_{n-1} + c2 v_{n-2} (:func:`ab3_coefficients`).  One
+    velocity evaluation per step; the oscillation guard of AB2 watches v_n - v_{n-1}.
+
+    Its real stability interval at constant step is [-6/11, 0] (AB2: [-1, 0]), so its
+    stability caps are smaller (control.AB3_CAP_SCALE); its error per unit time falls as h^3,
+    so at a given accuracy its steps are longer wherever the caps do not set them.  Under
+    error control it also keeps v_{n-3}, h_{n-3} (``v_prev3`` / ``dt_prev3``) for the AB4 - AB3
+    estimate of :mod:`capsule_fem.stepping.control`."""
+
+    name = "ab3"
+    order = 3
+
+    def __init__(self, error_control: bool = False):
+        super().__init__(error_control)
+        self.v_prev3 = None
+        self.dt_prev3 = None
+
+    def difference_norm(self, v) -> float | None:
+        """max over rows of |d3| from v_n = ``v`` and the history (None before three steps)."""
+        if self.v_prev3 is None:
+            return None
+        from .control import third_difference_norm
+        k = self.error_rows
+        rows = [a if k is None else a[:k] for a in (v, self.v_prev, self.v_prev2, self.v_prev3)]
+        return third_difference_norm(*rows, self.dt_prev, self.dt_prev2, self.dt_prev3)
+
+    def propose(self, cap: float, cap_limit: str, v, tolerance: float) -> tuple[float, str]:
+        from .control import propose_step3
+        return propose_step3(cap, cap_limit, self.difference_norm(v), self.dt_prev,
+                             self.dt_prev2, tolerance)
+
+    def step(self, f, x, t, dt):
+        v = self._velocity(f, x, t)
+        if self.v_prev is None:
+            k2 = f(x + dt * v, t + dt)
+            self.evaluations += 1
+            x_new = x + (0.5 * dt) * (v + k2)
+        elif self.v_prev2 is None:
+            b0, b1 = ab2_coefficients(dt, self.dt_prev)
+            x_new, dv, dmax, vmax = self._advance(x, v, dt, b0, b1)
+            self._watch_oscillation(v, t, dv, dmax, vmax)
+        else:
+            x_new, dv, dmax, vmax = self._advance3(x, v, dt)
+            self._watch_oscillation(v, t, dv, dmax, vmax)
+        if self.error_control:
+            self.v_prev3, self.dt_prev3 = self.v_prev2, self.dt_prev2
+        self.v_prev2, self.dt_prev2 = self.v_prev, self.dt_prev
+        self.v_prev = v
+        self.dt_prev = float(dt)
+        return x_new
+
+    def _advance3(self, x, v, dt):
+        """(x + ((c0 v + c1 v_prev) + c2 v_prev2), v - v_prev, max |v - v_prev|, max |v|) in
+        one compiled pass, the compiled loop's (numpy for arrays it cannot take flat)."""
+        c0, c1, c2 = ab3_coefficients(dt, self.dt_prev, self.dt_prev2)
+        vp, vp2 = self.v_prev, self.v_prev2
+        arrays = (x, v, vp, vp2)
+        if all(a.dtype == np.float64 and a.shape == x.shape and a.flags.c_contiguous for a in arrays):
+            x_new = np.empty_like(x)
+            dv = np.empty_like(v)
+            dmax, vmax = _sk.ab3_advance(*(a.reshape(-1) for a in arrays), c0, c1, c2,
+                                         x_new.reshape(-1), dv.reshape(-1))
+            return x_new, dv, dmax, vmax
+        dv = v - vp
+        return x + ((c0 * v + c1 * vp) + c2 * vp2), dv, np.abs(dv).max(), np.abs(v).max()
+
+    def loop_state(self) -> tuple:
+        """AB2.loop_state's tuple with (v_prev3, dt_prev3) appended (None without error control
+        or before they are known)."""
+        return super().loop_state() + (self.v_prev3, self.dt_prev3)
+
+    def set_loop_state(self, v_prev, dt_prev, dv_prev, streak: int, evaluations: int,
+                       v_prev2=None, dt_prev2=None, v_prev3=None, dt_prev3=None) -> None:
+        if not self.error_control and v_prev3 is not None:
+            raise ValueError("v_prev3 is the error controller's history (error_control is off)")
+        control, self.error_control = self.error_control, True   # AB3 always keeps v_prev2
+        try:
+            super().set_loop_state(v_prev, dt_prev, dv_prev, streak, evaluations, v_prev2, dt_prev2)
+        finally:
+            self.error_control = control
+        self.v_prev3 = v_prev3
+        self.dt_prev3 = None if dt_prev3 is None else float(dt_prev3)
+
+    def history(self) -> dict:
+        if self.v_prev is None:
+            return {}
+        h = {"v_prev": self.v_prev.copy(), "dt_prev": self.dt_prev}
+        if self.v_prev2 is not None:
+            h.update(v_prev2=self.v_prev2.copy(), dt_prev2=self.dt_prev2)
+        if self.error_control and self.v_prev3 is not None:
+            h.update(v_prev3=self.v_prev3.copy(), dt_prev3=self.dt_prev3)
+        return h
+
+    def restore(self, history: dict) -> None:
+        self.reset()
+        if not history or history.get("v_prev") is None:
+            return
+        self.v_prev = np.array(history["v_prev"], dtype=np.float64)
+        self.dt_prev = float(history["dt_prev"])
+        if history.get("v_prev2") is not None:
+            self.v_prev2 = np.array(history["v_prev2"], dtype=np.float64)
+            self.dt_prev2 = float(history["dt_prev2"])
+        if self.error_control and history.get("v_prev3") is not None:
+            self.v_prev3 = np.array(history["v_prev3"], dtype=np.float64)
+            self.dt_prev3 = float(history["dt_prev3"])
+
+    def reset(self) -> None:
+        super().reset()
+        self.v_prev3 = None
+        self.dt_prev3 = None
+
+
+SCHEMES = ("ab2", "ab3", "rk2")
+
+
 def make_integrator(scheme: str, error_control: bool = False) -> Integrator:
-    """``"ab2"`` or ``"rk2"``; ``error_control`` (AB2 only) keeps the history the error
-    estimate of :mod:`capsule_fem.stepping.control` needs."""
+    """``"ab2"``, ``"ab3"`` or ``"rk2"``; ``error_control`` (AB2 and AB3) keeps the history the
+    error estimate of :mod:`capsule_fem.stepping.control` needs."""
     if scheme == "ab2":
         return AB2(error_control)
+    if scheme == "ab3":
+        return AB3(error_control)
     if error_control:
-        raise ValueError('time.tolerance needs time.scheme = "ab2"')
+        raise ValueError('time.tolerance needs time.scheme = "ab2" or "ab3"')
     if scheme == "rk2":
         return RK2()
-    raise ValueError(f'time.scheme must be "ab2" or "rk2", got {scheme!r}')
+    raise ValueError(f'time.scheme must be one of {SCHEMES}, got {scheme!r}')
