@@ -2,7 +2,8 @@
 
     NUMBA_NUM_THREADS=1 nice -n 10 .venv/bin/python benchmarks/error_control.py \
         [--cases=taylor,theta_bar,jeffery] [--tol-taylor=3e-6,1e-6,5e-7] [--tol-theta_bar=...] \
-        [--tol-jeffery=...] [--results=benchmarks/error_control_results.json] [--work=/tmp/capsule_ec]
+        [--tol-jeffery=...] [--results=benchmarks/error_control_results.json] [--work=/tmp/capsule_ec] \
+        [--scheme=ab2|ab3]
 
 The cases, scenes and observables are those of benchmarks/accuracy.py (level 2): (a) taylor
 (steady Taylor deformation of a sphere, Ca 0.1, t_end 4), (c) theta_bar (theta_bar(100) of the
@@ -40,18 +41,22 @@ TOLERANCES = {"taylor": (3e-6, 1e-6, 5e-7), "theta_bar": (2e-6, 1e-6, 5e-7),
 FIXED = 0.02
 
 
-def run_one(metric: str, work: Path, dt_factor: float | None = None, tol: float | None = None) -> dict:
+def run_one(metric: str, work: Path, dt_factor: float | None = None, tol: float | None = None,
+            scheme: str = "ab2") -> dict:
     from capsule_fem.model.scene import parse_scene
     from capsule_fem.run.runner import Run
     d = A.scene_dict(metric, 2, dt_factor if dt_factor is not None else FIXED)
     if tol is not None:
         d["time"].pop("dt_factor")
         d["time"]["tolerance"] = tol
+        d["time"]["scheme"] = scheme
     scene = parse_scene(d)
-    out = work / (f"{metric}_tol{tol:g}" if tol is not None else f"{metric}_df{dt_factor:g}")
+    tag = "" if scheme == "ab2" else f"{scheme}_"
+    out = work / (f"{metric}_{tag}tol{tol:g}" if tol is not None else f"{metric}_df{dt_factor:g}")
     c0, w0, la0 = time.process_time(), time.perf_counter(), os.getloadavg()[0]
     s = Run(scene, out, force=True, quiet=True).execute()
-    rec = {"metric": metric, "rule": f"tolerance {tol:g}" if tol is not None else f"dt_factor {dt_factor:g}",
+    rule = f"{tag.replace('_', ' ')}tolerance {tol:g}" if tol is not None else f"dt_factor {dt_factor:g}"
+    rec = {"metric": metric, "rule": rule, "scheme": scene.time.scheme,
            "tolerance": tol, "dt_factor": scene.time.dt_factor,
            "bending_dt_factor": scene.time.bending_dt_factor, "steps": int(s["steps"]),
            "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - w0,
@@ -62,12 +67,12 @@ def run_one(metric: str, work: Path, dt_factor: float | None = None, tol: float 
     return rec
 
 
-def case(metric: str, work: Path, tols) -> dict:
+def case(metric: str, work: Path, tols, scheme: str = "ab2") -> dict:
     runs = {}
     for df in sorted({FIXED, *REFERENCE_DT[metric]}):
         runs[f"df{df:g}"] = run_one(metric, work, dt_factor=df)
     for tol in tols:
-        runs[f"tol{tol:g}"] = run_one(metric, work, tol=tol)
+        runs[f"{'' if scheme == 'ab2' else scheme}tol{tol:g}"] = run_one(metric, work, tol=tol, scheme=scheme)
     lo, hi = REFERENCE_DT[metric]
     q_lo, q_hi = runs[f"df{lo:g}"]["value"], runs[f"df{hi:g}"]["value"]
     dt_ref = q_lo + (q_lo - q_hi) / 3.0
@@ -115,6 +120,8 @@ def main(argv=None) -> None:
     ap.add_argument("--results", default=str(ROOT / "benchmarks/error_control_results.json"))
     ap.add_argument("--work", default="/tmp/capsule_ec")
     ap.add_argument("--report-only", action="store_true")
+    ap.add_argument("--scheme", choices=("ab2", "ab3"), default="ab2",
+                    help="time.scheme of the tolerance runs (the fixed-rule runs are AB2)")
     a = ap.parse_args(argv)
     if os.environ.get("NUMBA_NUM_THREADS") != "1":
         print("note: NUMBA_NUM_THREADS is not 1; CPU seconds then add all threads' time", file=sys.stderr)
@@ -123,7 +130,7 @@ def main(argv=None) -> None:
     if not a.report_only:
         for m in [x for x in a.cases.split(",") if x]:
             tols = [float(x) for x in getattr(a, f"tol_{m}").split(",") if x]
-            results[m] = case(m, Path(a.work), tols)
+            results[m] = case(m, Path(a.work), tols, a.scheme)
             fresh = json.loads(path.read_text()) if path.is_file() else {}
             fresh[m] = results[m]
             path.write_text(json.dumps(fresh, indent=1, sort_keys=True))

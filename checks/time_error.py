@@ -15,7 +15,8 @@ applies FILTER to the divided difference (second, third) before the controller s
 
 The loop is the Python loop's (time_step caps, AB2.velocity_at, second_difference_norm,
 propose_step, land_in_equal_steps / land_on_event on the diagnostics times), as in
-checks/estimate_spikes.py.  Printed per rule: steps, steps by limit, the largest node
+checks/estimate_spikes.py.  Printed per rule: steps, steps by limit, the GMRES Arnoldi steps per
+velocity evaluation (StokesSolver.last_iterations; 0 at lambda = 1), the largest node
 distance from the reference at t_end (units of a), and the error of the centre-of-mass-free
 inertia tensor's largest eigenvalue (a shape measure that a phase error moves little).
 """
@@ -58,6 +59,15 @@ def run_rule(scene, sets, rule: str, t_end: float):
     filt = parts[2] if len(parts) > 2 else None
     sc = load_scene(scene, sets + extra)
     m = build_model(sc)
+    solves = [0, 0]          # velocity evaluations, GMRES Arnoldi steps (0 at lambda = 1)
+    velocity = m.state_velocity
+
+    def counted(x, t):
+        v = velocity(x, t)
+        solves[0] += 1
+        solves[1] += m.solver.last_iterations
+        return v
+    m.state_velocity = counted
     tol = float(sc.time.tolerance)
     integ = make_integrator(scheme, error_control=tol > 0)
     integ.error_rows = m.n_nodes
@@ -90,6 +100,7 @@ def run_rule(scene, sets, rule: str, t_end: float):
         t = t_event if lands else t + h
         limits[limit] += 1
         steps += 1
+    limits["GMRES steps per solve"] = round(solves[1] / max(solves[0], 1), 2)
     return x[:m.n_nodes].copy(), steps, limits
 
 
@@ -116,7 +127,8 @@ def main(argv=None) -> int:
         x, n, limits = run_rule(args.scene, args.set, rule, args.t_end)
         err = float(np.sqrt(((x - x_ref) ** 2).sum(axis=1)).max())
         serr = abs(shape_measure(x) / s_ref - 1.0)
-        by = ", ".join(f"{k} {v}" for k, v in limits.most_common())
+        gmres = limits.pop("GMRES steps per solve")
+        by = ", ".join(f"{k} {v}" for k, v in limits.most_common()) + f"; GMRES steps per solve {gmres}"
         print(f"| {rule} | {n} | {n_ref / n:.2f} | {err:.3e} | {serr:.3e} | {by} |", flush=True)
     return 0
 
