@@ -39,7 +39,7 @@ import numpy as np
 from . import _kernels as _sk
 from .guards import OSCILLATION_RATIO, OSCILLATION_STEPS, InstabilityError
 
-__all__ = ["Integrator", "AB2", "AB3", "RK2", "SCHEMES", "make_integrator", "ab2_coefficients",
+__all__ = ["Integrator", "AB2", "AB3", "RK2", "make_integrator", "ab2_coefficients",
            "ab3_coefficients"]
 
 
@@ -117,6 +117,11 @@ class AB2(Integrator):
         self.evaluations += 1
         self._pending = (x, t, v)
         return v
+
+    @property
+    def _keeps_prev2(self) -> bool:
+        """Whether the history holds v_{n-2}, h_{n-2} (AB2: only for its error controller)."""
+        return self.error_control
 
     def difference_norm(self, v) -> float | None:
         """The divided difference the error estimate of this scheme uses (AB2: the second)."""
@@ -213,7 +218,7 @@ class AB2(Integrator):
                        v_prev2=None, dt_prev2=None) -> None:
         """Take over the state a compiled loop reached (the arrays as given, not copied) and
         add its velocity evaluations; the loop did exactly the steps :meth:`step` would have."""
-        if not self.error_control and v_prev2 is not None:
+        if not self._keeps_prev2 and v_prev2 is not None:
             raise ValueError("v_prev2 is the error controller's history (error_control is off)")
         self.v_prev2 = v_prev2
         self.dt_prev2 = None if dt_prev2 is None else float(dt_prev2)
@@ -228,7 +233,7 @@ class AB2(Integrator):
         if self.v_prev is None:
             return {}
         h = {"v_prev": self.v_prev.copy(), "dt_prev": self.dt_prev}
-        if self.error_control and self.v_prev2 is not None:
+        if self._keeps_prev2 and self.v_prev2 is not None:
             h.update(v_prev2=self.v_prev2.copy(), dt_prev2=self.dt_prev2)
         return h
 
@@ -237,7 +242,7 @@ class AB2(Integrator):
             self.v_prev = np.array(history["v_prev"], dtype=np.float64)
             self.dt_prev = float(history["dt_prev"])
             self._dv_prev, self._streak = None, 0
-            if self.error_control and history.get("v_prev2") is not None:
+            if self._keeps_prev2 and history.get("v_prev2") is not None:
                 self.v_prev2 = np.array(history["v_prev2"], dtype=np.float64)
                 self.dt_prev2 = float(history["dt_prev2"])
             else:
@@ -338,38 +343,29 @@ class AB3(AB2):
         or before they are known)."""
         return super().loop_state() + (self.v_prev3, self.dt_prev3)
 
+    @property
+    def _keeps_prev2(self) -> bool:
+        return True      # AB3's weights need v_{n-2} whether or not the controller runs
+
     def set_loop_state(self, v_prev, dt_prev, dv_prev, streak: int, evaluations: int,
                        v_prev2=None, dt_prev2=None, v_prev3=None, dt_prev3=None) -> None:
         if not self.error_control and v_prev3 is not None:
             raise ValueError("v_prev3 is the error controller's history (error_control is off)")
-        control, self.error_control = self.error_control, True   # AB3 always keeps v_prev2
-        try:
-            super().set_loop_state(v_prev, dt_prev, dv_prev, streak, evaluations, v_prev2, dt_prev2)
-        finally:
-            self.error_control = control
+        super().set_loop_state(v_prev, dt_prev, dv_prev, streak, evaluations, v_prev2, dt_prev2)
         self.v_prev3 = v_prev3
         self.dt_prev3 = None if dt_prev3 is None else float(dt_prev3)
 
     def history(self) -> dict:
-        if self.v_prev is None:
-            return {}
-        h = {"v_prev": self.v_prev.copy(), "dt_prev": self.dt_prev}
-        if self.v_prev2 is not None:
-            h.update(v_prev2=self.v_prev2.copy(), dt_prev2=self.dt_prev2)
-        if self.error_control and self.v_prev3 is not None:
+        h = super().history()
+        if h and self.error_control and self.v_prev3 is not None:
             h.update(v_prev3=self.v_prev3.copy(), dt_prev3=self.dt_prev3)
         return h
 
     def restore(self, history: dict) -> None:
-        self.reset()
-        if not history or history.get("v_prev") is None:
-            return
-        self.v_prev = np.array(history["v_prev"], dtype=np.float64)
-        self.dt_prev = float(history["dt_prev"])
-        if history.get("v_prev2") is not None:
-            self.v_prev2 = np.array(history["v_prev2"], dtype=np.float64)
-            self.dt_prev2 = float(history["dt_prev2"])
-        if self.error_control and history.get("v_prev3") is not None:
+        super().restore(history)
+        self.v_prev3 = self.dt_prev3 = None
+        if (self.v_prev is not None and self.error_control
+                and history.get("v_prev3") is not None):
             self.v_prev3 = np.array(history["v_prev3"], dtype=np.float64)
             self.dt_prev3 = float(history["dt_prev3"])
 
@@ -378,8 +374,6 @@ class AB3(AB2):
         self.v_prev3 = None
         self.dt_prev3 = None
 
-
-SCHEMES = ("ab2", "ab3", "rk2")
 
 
 def make_integrator(scheme: str, error_control: bool = False) -> Integrator:
@@ -393,4 +387,4 @@ def make_integrator(scheme: str, error_control: bool = False) -> Integrator:
         raise ValueError('time.tolerance needs time.scheme = "ab2" or "ab3"')
     if scheme == "rk2":
         return RK2()
-    raise ValueError(f'time.scheme must be one of {SCHEMES}, got {scheme!r}')
+    raise ValueError(f'time.scheme must be "ab2", "ab3" or "rk2", got {scheme!r}')
