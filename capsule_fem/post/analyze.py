@@ -110,13 +110,15 @@ def analyze_run(run_dir, window=50.0, span=None, tol_deg=None) -> dict:
         "period": per.period,
         "period_source": per.source,
         "period_cycles": per.cycles,
+        "period_stderr": per.stderr,
     }
     params = read_parameters(run_dir)
     flow = _flow(params)
     rheo = {}
     if "particle_stress" in d and np.asarray(d["particle_stress"]).shape[1:] == (3, 3):
         span_avg = oa.analysis_to - oa.analysis_from
-        rheo = rheology_averages(t, d["particle_stress"], per.period, span_avg, flow=flow)
+        rheo = rheology_averages(t, d["particle_stress"], per.period, span_avg, flow=flow,
+                                 period_stderr=per.stderr)
     # the shear keys are a contract: always there, null where they mean nothing
     for k in dict.fromkeys(QUANTITIES + quantities(flow)):
         a = rheo.get(k)

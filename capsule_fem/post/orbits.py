@@ -89,7 +89,7 @@ from .shape import running_average
 __all__ = [
     "T_AVG", "MODES", "OrbitThresholds", "Plateau", "Period", "OrbitMode", "OrbitAnalysis",
     "fill_nan", "theta_bar", "axis_vectors", "unwrap_phi", "crossing_times", "plateau",
-    "rotation_period", "spin_period", "oscillation_period", "orbit_period", "tank_treading_angle",
+    "rotation_period", "spin_period", "oscillation_period", "orbit_period", "spacing_stderr", "tank_treading_angle",
     "window_features", "classify_orbit", "analysis_span", "analyze_orbit",
 ]
 
@@ -258,36 +258,64 @@ def plateau(t, theta_deg, window=T_AVG, span=None, tol_deg=None, max_drift_rate=
 class Period:
     """``period`` (1/gammadot, NaN if none found), ``source`` ("phi rotation",
     "phi oscillation", "theta oscillation", "membrane spin" or "none"), ``cycles``:
-    number of whole periods the estimate spans."""
+    number of whole periods the estimate spans; ``stderr``: the standard error of
+    ``period`` (:func:`spacing_stderr`; NaN with fewer than three crossings)."""
 
     period: float
     source: str
     cycles: float
+    stderr: float = float("nan")
 
     def to_dict(self):
         return asdict(self)
 
 
-def _level_period(t, angle, step):
-    """Mean time between successive crossings of the levels ``k * step`` by a turning
-    angle (deg); returns ``(time_per_step, steps)``, NaN if fewer than two crossings."""
+def spacing_stderr(levels, times) -> float:
+    """Standard error of the end-to-end spacing ``(t_b - t_a) / (k_b - k_a)`` of crossing
+    times ``times`` at integer levels ``levels`` (the period estimates of this module).
+
+    Model: ``t_k = t_0 + k T + e_k`` with independent errors e_k of one standard deviation
+    eps (the interpolated crossing's error, the orbit's irregularity, a slow drift of T);
+    then the end-to-end estimate has the standard error ``sqrt(2) eps / (k_b - k_a)``, and
+    eps is estimated by the residuals of the least-squares line through (k, t_k) (n - 2
+    degrees of freedom).  NaN with fewer than three crossings."""
+    k = np.asarray(levels, float)
+    tk = np.asarray(times, float)
+    if len(k) < 3 or k[-1] == k[0]:
+        return float("nan")
+    res = tk - np.polyval(np.polyfit(k, tk, 1), k)
+    eps = np.sqrt(np.sum(res ** 2) / (len(k) - 2))
+    return float(np.sqrt(2.0) * eps / abs(k[-1] - k[0]))
+
+
+def _level_crossings(t, angle, step):
+    """(levels k, times) of the upward crossings of ``k * step`` by a turning angle (deg),
+    one time per level (the mean of repeated crossings: noise may cross a level more than
+    once)."""
     t = np.asarray(t, float)
     a = np.asarray(angle, float)
     ok = np.isfinite(a)
     t, a = t[ok], a[ok]
     if len(t) < 2:
-        return float("nan"), 0
+        return [], []
     a = a if a[-1] >= a[0] else -a
     k0, k1 = int(np.ceil(a.min() / step)), int(np.floor(a.max() / step))
-    times = []
+    ks, times = [], []
     for k in range(k0, k1 + 1):
         c = crossing_times(t, a, step * k, +1)
         if len(c):
-            times.append((k, float(c.mean())))   # noise may cross a level more than once
+            ks.append(k)
+            times.append(float(c.mean()))
+    return ks, times
+
+
+def _level_period(t, angle, step):
+    """Mean time between successive crossings of the levels ``k * step`` by a turning
+    angle (deg); returns ``(time_per_step, steps)``, NaN if fewer than two crossings."""
+    ks, times = _level_crossings(t, angle, step)
     if len(times) < 2:
         return float("nan"), 0
-    (ka, ta), (kb, tb_) = times[0], times[-1]
-    return (tb_ - ta) / (kb - ka), kb - ka
+    return (times[-1] - times[0]) / (ks[-1] - ks[0]), ks[-1] - ks[0]
 
 
 def rotation_period(t, phi_unwrapped):
@@ -308,9 +336,19 @@ def spin_period(t, markers):
     m = np.asarray(markers, float)
     if m.ndim != 3 or m.shape[1] < 3:
         return float("nan"), 0
+    return _level_period(t, _spin_angle(m), 360.0)
+
+
+def _spin_angle(m):
+    """The unwrapped azimuth (deg) of :func:`spin_period` from markers (n, k >= 3, 3)."""
     d = m[:, 2] - 0.5 * (m[:, 0] + m[:, 1])
-    ang = np.unwrap(np.degrees(np.arctan2(d[:, 0], d[:, 1])), period=360.0)
-    return _level_period(t, ang, 360.0)
+    return np.unwrap(np.degrees(np.arctan2(d[:, 0], d[:, 1])), period=360.0)
+
+
+def _finite(t, y):
+    y = np.asarray(y, float)
+    ok = np.isfinite(y)
+    return np.asarray(t, float)[ok], y[ok]
 
 
 def oscillation_period(t, y, hysteresis=0.25):
@@ -322,13 +360,22 @@ def oscillation_period(t, y, hysteresis=0.25):
     y = np.asarray(y, float)
     ok = np.isfinite(y)
     t, y = t[ok], y[ok]
-    if len(t) < 4:
+    keep = _oscillation_crossings(t, y, hysteresis)
+    if len(keep) < 2:
         return float("nan"), 0
+    n = len(keep) - 1
+    return (keep[-1] - keep[0]) / n, n
+
+
+def _oscillation_crossings(t, y, hysteresis=0.25):
+    """The upward mean crossings that :func:`oscillation_period` counts (one per cycle)."""
+    if len(t) < 4:
+        return []
     m = _time_mean(t, y)
     lo, hi = np.percentile(y, [2.0, 98.0])
     half_amp = 0.5 * (hi - lo)
     if not half_amp > 1e-9 * max(1.0, abs(m)):
-        return float("nan"), 0
+        return []
     c = crossing_times(t, y, m, +1)
     idx = np.searchsorted(t, c)          # sample just after each crossing
     low = y < m - hysteresis * half_amp
@@ -338,10 +385,7 @@ def oscillation_period(t, y, hysteresis=0.25):
         if low[last_i:i].any():
             keep.append(ci)
             last_i = i
-    if len(keep) < 2:
-        return float("nan"), 0
-    n = len(keep) - 1
-    return (keep[-1] - keep[0]) / n, n
+    return keep
 
 
 def _elevation(theta_deg, phi_deg):
@@ -383,19 +427,23 @@ def orbit_period(t, theta_deg, phi_deg, span=None, thresholds: OrbitThresholds =
         if markers is not None:
             T, n = spin_period(t, markers)
             if np.isfinite(T):
-                return Period(T, "membrane spin", float(n))
+                m = np.asarray(markers, float)
+                se = spacing_stderr(*_level_crossings(t, _spin_angle(m), 360.0))
+                return Period(T, "membrane spin", float(n), se)
         return Period(float("nan"), "none", 0.0)
     phu = unwrap_phi(phi_deg)
     if np.isfinite(phu).any() and np.nanmax(phu) - np.nanmin(phu) >= thresholds.rotation_deg:
         T, n = rotation_period(t, phu)
         if np.isfinite(T):
-            return Period(T, "phi rotation", n / 2.0)
-    T, n = oscillation_period(t, phu)
-    if np.isfinite(T):
-        return Period(T, "phi oscillation", float(n))
-    T, n = oscillation_period(t, _elevation(theta_deg, phi_deg))
-    if np.isfinite(T):
-        return Period(T, "theta oscillation", float(n))
+            # rotation_period: T = 2 x the spacing of the 180-degree levels
+            return Period(T, "phi rotation", n / 2.0, 2.0 * spacing_stderr(*_level_crossings(t, phu, 180.0)))
+    for source, y in (("phi oscillation", phu), ("theta oscillation", None)):
+        if y is None:
+            y = _elevation(theta_deg, phi_deg)
+        T, n = oscillation_period(t, y)
+        if np.isfinite(T):
+            keep = _oscillation_crossings(*_finite(t, y))
+            return Period(T, source, float(n), spacing_stderr(np.arange(len(keep)), keep))
     return Period(float("nan"), "none", 0.0)
 
 

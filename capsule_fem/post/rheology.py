@@ -14,7 +14,8 @@ period is the time integral of the piecewise-linear interpolant of the samples (
 at the period boundaries, which need not be sample times); the reported mean is the
 mean of the m period means, and its standard error ``std(period means, ddof=1)/sqrt(m)``
 (NaN for m = 1): for a converged periodic orbit it tends to 0, a residual drift or
-irregularity makes it grow.  Without a period (a steady orbit such as rolling, or an
+irregularity makes it grow.  Given the period's own standard error, the error it puts into
+the window is added in quadrature (``period_stderr``, see :func:`period_average`).  Without a period (a steady orbit such as rolling, or an
 unknown one) the span is cut into ``n_blocks`` equal blocks instead and the same
 formulas are used ("blocks" in the result; the error then also contains any
 oscillation that the blocks do not resolve).
@@ -94,7 +95,11 @@ def planar_extensional_viscosities(sigma):
 class Average:
     """``mean`` and ``stderr`` of a series over ``count`` whole periods (``kind`` =
     "periods") or blocks (``kind`` = "blocks") of length ``length`` covering
-    ``[t_from, t_to]``; ``block_means`` are the per-period (per-block) means."""
+    ``[t_from, t_to]``; ``block_means`` are the per-period (per-block) means.
+
+    ``stderr`` combines, in quadrature, ``stderr_periods`` (the scatter of the period
+    means) and ``stderr_period_estimate`` (the error the period's own standard error puts
+    into the mean through the window's length; 0 when none was given)."""
 
     mean: float
     stderr: float
@@ -104,6 +109,8 @@ class Average:
     t_from: float
     t_to: float
     block_means: list
+    stderr_periods: float = float("nan")
+    stderr_period_estimate: float = 0.0
 
     def to_dict(self):
         return asdict(self)
@@ -138,11 +145,19 @@ def interval_means(t, y, edges):
     return np.diff(F) / np.diff(e)
 
 
-def period_average(t, y, period=None, span=None, n_blocks=5) -> Average:
+def period_average(t, y, period=None, span=None, n_blocks=5, period_stderr=None) -> Average:
     """Mean and standard error of ``y(t)`` over whole periods ending at ``t[-1]``.
 
     ``span``: how far back to look (default: all the data); ``period``: the orbit
     period (None/NaN: ``n_blocks`` equal blocks).  NaN samples are dropped.
+
+    ``period_stderr``: the standard error sigma_T of ``period`` (an estimate, e.g.
+    :attr:`capsule_fem.post.orbits.Period.stderr`).  A window of m estimated periods
+    T + dT is not a whole number of true periods, and its mean moves by
+    ``dT (y(t_from) - mean) / T`` to first order: the same for every period mean, so
+    their scatter does not show it.  That term, evaluated as half the change of the mean
+    between T - sigma_T and T + sigma_T (m fixed), is added to the standard error in
+    quadrature (``stderr_period_estimate``).
     """
     t = np.asarray(t, float)
     y = np.asarray(y, float)
@@ -162,8 +177,23 @@ def period_average(t, y, period=None, span=None, n_blocks=5) -> Average:
     edges = t[-1] - length * np.arange(m, -1, -1)
     means = interval_means(t, y, edges)
     se = float(np.std(means, ddof=1) / np.sqrt(m)) if m > 1 else nan
-    return Average(float(means.mean()), se, int(m), kind, length, float(edges[0]), float(t[-1]),
-                   [float(v) for v in means])
+    term = 0.0
+    if kind == "periods" and period_stderr is not None and np.isfinite(period_stderr) and period_stderr > 0:
+        term = _period_term(t, y, length, m, float(period_stderr))
+    return Average(float(means.mean()), float(np.hypot(se, term)), int(m), kind, length, float(edges[0]),
+                   float(t[-1]), [float(v) for v in means], se, term)
+
+
+def _period_term(t, y, period, m, sigma):
+    """Half the change of the mean over m windows ending at t[-1] when their length goes
+    from period - sigma to period + sigma (one-sided where period + sigma reaches past t[0])."""
+    def mean_at(length):
+        return float(interval_means(t, y, t[-1] - length * np.arange(m, -1, -1)).mean())
+    lo = max(period - sigma, 0.5 * period)
+    hi = period + sigma
+    if t[-1] - m * hi < t[0]:
+        hi = period
+    return abs(mean_at(hi) - mean_at(lo)) * sigma / (hi - lo)
 
 
 def stress_components(particle_stress, flow: str = "simple-shear"):
@@ -180,8 +210,9 @@ def stress_components(particle_stress, flow: str = "simple-shear"):
     return dict(zip(names, (eta, n1, n2)))
 
 
-def rheology_averages(t, particle_stress, period=None, span=None, n_blocks=5, flow: str = "simple-shear") -> dict:
+def rheology_averages(t, particle_stress, period=None, span=None, n_blocks=5, flow: str = "simple-shear",
+                      period_stderr=None) -> dict:
     """Period averages (:func:`period_average`) of the flow's quantities (:func:`quantities`):
     [eta], N1 and N2 in simple shear; [eta_P], [eta_P2] in planar extension."""
-    return {k: period_average(t, v, period, span, n_blocks)
+    return {k: period_average(t, v, period, span, n_blocks, period_stderr)
             for k, v in stress_components(particle_stress, flow).items()}
