@@ -226,3 +226,44 @@ def test_first_call_in_a_fresh_process(tmp_path):
         r = subprocess.run([sys.executable, "-c", _FRESH], capture_output=True, text=True, timeout=600,
                            check=False)
         assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]
+
+
+def test_the_step_after_a_record_takes_the_observed_velocity(tmp_path, monkeypatch):
+    # the diagnostics solve for the state they record (Model.observe); the compiled loop's
+    # first step after a record takes that velocity instead of solving again.  The bits stay
+    # those of the Python loop (test_compiled_loop_equals_python_loop_bitwise, lambda = 5 and
+    # 1, records every 0.05); here: every record but the last (t_end) is followed by a step
+    # that took it
+    given = []
+    advance = CompiledLoop.advance
+
+    def spy(self, state, t, t_event, t_stop, max_steps, integrator, v_first=None):
+        given.append(v_first is not None)
+        return advance(self, state, t, t_event, t_stop, max_steps, integrator, v_first)
+
+    monkeypatch.setattr(CompiledLoop, "advance", spy)
+    for lam in (1.0, 5.0):
+        given.clear()
+        out = tmp_path / f"lam{lam}"
+        _run(_scene(flow__viscosity_ratio=lam), out, "compiled", monkeypatch)
+        records = len(read_diagnostics(out / "diagnostics.h5")["t"])
+        assert sum(given) == records - 1 and records == 13
+
+
+def test_observed_velocity_and_its_undo():
+    sc = _scene(flow__viscosity_ratio=5.0)
+    m = build_model(sc)
+    x = m.initial_state()
+    assert m.observed_state_velocity(x, 0.0) is None          # nothing observed yet
+    before = m.solver_state()
+    f, u = m.observe(m.nodes(x), 0.0)
+    v, undo = m.observed_state_velocity(x, 0.0)
+    assert np.array_equal(v, m._remove_volume_flux(m.nodes(x), u))    # volume correction on
+    after = m.solver_state()
+    assert after is not None and (before is None or not np.array_equal(before, after))
+    undo()
+    # the observation and the warm start are back: the next solve is the observed one
+    assert (m.solver_state() is None) == (before is None)
+    v2, _ = m.observed_state_velocity(x, 0.0)
+    assert np.array_equal(v2, v) and np.array_equal(m.solver_state(), after)
+    assert m.observed_state_velocity(x, 0.1) is None           # another time: no

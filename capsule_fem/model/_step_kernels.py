@@ -289,7 +289,7 @@ def _unit_normals(x, tri, out):
 
 @njit(cache=True, error_model="numpy")
 def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, stokes, second, mat, warm,
-                work):
+                work, first):
     """AB2 steps of Segment._step from (x, t) until a step lands on ``t_event``, t reaches
     ``t_stop``, ``max_steps`` steps were taken, or a guard trips: the fixed rule, or with
     tolerance > 0 the error controller (v_n first, control.propose_step, then
@@ -305,7 +305,10 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
     history (arrays in/out; v_prev2, dt_prev2 (<= 0: none) under AB3 or a tolerance, v_prev3,
     dt_prev3 under AB3 with a tolerance) and the count of the steps each limit set
     (control.LIMIT_NAMES order; added to).  work: (f, u, s, uinf, area, x_new, x_mid, dv, v)
-    (N, 3) scratch.  ``dt_prev`` <= 0 means no history (the first step is Heun's).
+    (N, 3) scratch.  ``dt_prev`` <= 0 means no history (the first step is Heun's).  first:
+    (have, v (N, 3)): with ``have``, v is v_n of the first step, already evaluated at (x, t)
+    (by an observer: Model.observed_state_velocity) with the warm start advanced past its
+    solve, and the loop does not evaluate it again.
 
     Returns (t, steps, dt of the last step, status, dt_prev, have_dv_prev, streak,
     evaluations, lands, dt_prev2, dt_prev3).  Status LANDED: the last step landed on t_event (``lands``) or t
@@ -357,15 +360,22 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
             counts[1] = counts[0]
         # v_n = f(x, t): AB2.velocity_at under a tolerance, else the start of AB2.step (the
         # fixed rule's step does not depend on it, so it may come first)
-        its = state_velocity(x, t, ca, membrane, stokes, second, mat, volume_correction,
-                             velocity_work, warm)
-        if second is not None and its >= max_iterations:
-            status = GUARD
-            break
-        for i in range(n):
-            v[i, 0] = u[i, 0]
-            v[i, 1] = u[i, 1]
-            v[i, 2] = u[i, 2]
+        if steps == 0 and first[0]:
+            v_first = first[1]
+            for i in range(n):
+                v[i, 0] = v_first[i, 0]
+                v[i, 1] = v_first[i, 1]
+                v[i, 2] = v_first[i, 2]
+        else:
+            its = state_velocity(x, t, ca, membrane, stokes, second, mat, volume_correction,
+                                 velocity_work, warm)
+            if second is not None and its >= max_iterations:
+                status = GUARD
+                break
+            for i in range(n):
+                v[i, 0] = u[i, 0]
+                v[i, 1] = u[i, 1]
+                v[i, 2] = u[i, 2]
         code = cap_code
         if tolerance > 0.0 and order == 3:   # AB3.propose, then land_in_equal_steps
             have_d3 = dt_prev3 > 0.0

@@ -101,6 +101,8 @@ class CompiledLoop:
             second = model.solver.compiled_second_kind()   # may be None (matrix-free)
             self.second, self.mat = second[:11] + second[12:], second[11]
         self.work = tuple(np.zeros((n, 3)) for _ in range(10))
+        self._no_first = np.zeros((n, 3))
+        self.reused_velocities = 0      # first steps that took an observer's velocity
         n3 = 3 * n
         # the warm start: rows, times, (rows in use, rows saved), guess, solution, saved copies
         self.warm = (np.zeros((3, n3)), np.zeros(3), np.zeros(2, np.int64), np.zeros(n3), np.zeros(n3),
@@ -128,11 +130,14 @@ class CompiledLoop:
             return None
         return cls(scene, model, guards)
 
-    def advance(self, state, t, t_event, t_stop, max_steps, integrator):
+    def advance(self, state, t, t_event, t_stop, max_steps, integrator, v_first=None):
         """Steps from (``state``, ``t``) as Segment._step would take them (see
         `capsule_fem.model._step_kernels.advance_ab2`), the integrator's history taken over
         and handed back.  Returns (new state (a new array), t, steps, dt of the last step,
-        lands, guard): ``guard`` True when the next step would trip a guard (not taken)."""
+        lands, guard): ``guard`` True when the next step would trip a guard (not taken).
+        ``v_first``: d(state)/dt at (state, t) already evaluated, with the solver's warm start
+        advanced past that solve (Model.observed_state_velocity), so that the first step does
+        not solve again; the results are the same bit for bit."""
         v_prev, dt_prev, dv_prev, streak, v_prev2, dt_prev2, *older = integrator.loop_state()
         v_prev3, dt_prev3 = older if older else (None, None)
         n = self.n
@@ -151,7 +156,8 @@ class CompiledLoop:
         (t_new, steps, h, status, dt_new, have_dv, streak, evals,
          lands, dt_new2, dt_new3) = self._kernels.advance_ab2(x, float(t), float(t_event), float(t_stop), int(max_steps),
                                                      self.rule, self._guard, hist, self.membrane, self.stokes,
-                                                     self.second, self.mat, self.warm, self.work)
+                                                     self.second, self.mat, self.warm, self.work,
+                                                     self._first(v_first))
         if self.second is not None:
             self._store_warm_start()
         if steps > 0 or v_prev is not None:
@@ -163,6 +169,12 @@ class CompiledLoop:
                                       vp2 if dt_new2 > 0.0 else None, dt_new2 if dt_new2 > 0.0 else None,
                                       **older)
         return x, float(t_new), int(steps), float(h), bool(lands), status == self._kernels.GUARD
+
+    def _first(self, v_first):
+        if v_first is None:
+            return (False, self._no_first)
+        self.reused_velocities += 1
+        return (True, np.ascontiguousarray(v_first, dtype=np.float64))
 
     def limits_taken(self) -> dict:
         """What set the steps of the last :meth:`advance` (error control), by limit name."""

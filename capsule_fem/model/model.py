@@ -178,6 +178,22 @@ class Model:
         self.restore_solver_state(saved)
         return f, u
 
+    def observed_state_velocity(self, state, t: float = 0.0):
+        """(d(state)/dt, undo) from the :meth:`observe` of exactly this state at t, or None
+        when there is none (or for a drop): the velocity an observer already paid for, bitwise
+        :meth:`state_velocity`'s, with the solver's warm start advanced as that solve would
+        have advanced it; ``undo()`` puts the observation and the warm start back (for a step
+        that is then not taken)."""
+        obs = self._observed
+        if self.is_drop or obs is None or obs[1] != t or not np.array_equal(obs[0], self.nodes(state)):
+            return None
+        before = self.solver_state()
+
+        def undo():
+            self._observed = obs
+            self.restore_solver_state(before)
+        return self.state_velocity(state, t), undo
+
     def velocity(self, points, t: float = 0.0) -> np.ndarray:
         """Full fluid velocity at the node positions ``points`` (N, 3)."""
         return self.load_and_velocity(points, t)[1]

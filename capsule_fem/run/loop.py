@@ -249,8 +249,14 @@ class Segment:
         repeated by :meth:`_step`, which raises as the Python loop does."""
         t_ev = min([ob.schedule.next_time for ob in self.observers] + [self.scene.time.t_end])
         w0 = time.perf_counter()
+        # the diagnostics just solved for this state: the first step takes that velocity
+        # instead of solving again (one solve fewer per record, same bits)
+        observed = self.model.observed_state_velocity(self.state, self.t)
+        v_first, undo = observed if observed is not None else (None, None)
         state, t, steps, h, lands, guard = self.compiled.advance(self.state, self.t, t_ev, t_stop,
-                                                                 self._chunk, self.integ)
+                                                                 self._chunk, self.integ, v_first)
+        if guard and steps == 0 and undo is not None:
+            undo()      # the Python step repeats this one from the observation, as without it
         for name, count in self.compiled.limits_taken().items():
             self.limits[name] = self.limits.get(name, 0) + count
         if steps:
