@@ -47,7 +47,9 @@ def _report(a: dict) -> str:
         reason = a["details"]["orbit"]["plateau"]["reason"]
         lines.append(f"theta_bar not settled yet: {reason}; theta_bar(t_end) = {_fmt(a['theta_bar_last'])} deg")
     lines.append(f"mode: {a['mode']}; {a['details']['orbit']['orbit']['reason']}")
-    lines.append(f"period: {_fmt(a['period'])} ({a['period_source']}, {_fmt(a['period_cycles'], 'g')} cycles)")
+    se = a.get("period_stderr")
+    pm = f" +- {_fmt(se, '.2g')}" if se is not None and math.isfinite(se) else ""
+    lines.append(f"period: {_fmt(a['period'])}{pm} ({a['period_source']}, {_fmt(a['period_cycles'], 'g')} cycles)")
     ra = a["rheology_average"]
     if ra:
         over = "(over {} {} of {}, t = {:g} .. {:g})".format(ra["count"], ra["kind"], _fmt(ra["length"]),

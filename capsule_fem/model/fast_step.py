@@ -12,7 +12,9 @@ in the loop and handed back), the volume-flux removal
 when on, the AB2 update with its variable-step coefficients (Heun's first step when there is
 no history), the oscillation guard and the per-step guards of Guards.check (non-finite,
 degenerate, flipped and folded triangles, volume and area bounds).  Observers (and with them
-the energy guard), checkpoints and progress stay in Python, at the event times, as today.
+the energy guard), checkpoints and progress stay in Python, at the event times, as today; the
+first step after an observer's solve takes its velocity (``advance(..., v_first)``, from
+Model.observed_state_velocity) instead of solving again, as the Python loop does.
 
 Where it applies (:func:`unsupported`; anything else runs today's Python loop): an elastic
 capsule (law skalak or neo-hookean, not a drop); ``time.scheme = "ab2"`` or ``"ab3"``, with the fixed rule

@@ -376,7 +376,7 @@ def stokeslet_self_correction(x, tris, rule, f, nu, c, out):
         out[i, 0] += s0; out[i, 1] += s1; out[i, 2] += s2
 
 
-@njit(cache=True, parallel=True, fastmath=True)
+@njit(cache=True, fastmath=True)
 def near_points(x, tris, f, nu, near):
     """Quadrature points of every (triangle, starting corner) pair for the near correction,
     written to near.points and near.area3 (:class:`NearRule`):
@@ -385,9 +385,7 @@ def near_points(x, tris, f, nu, near):
     mu nq + mv of P (3 M nq^2, 9) holds the point (columns 0-2), w_p f(x_p) (3-5) and
     w_p nu(x_p) (6-8), w_p the rule's weight times the Jacobian and f, nu the P1
     interpolants; area3[t] = A_t / 3.  These do not depend on the target, so they are made once
-    per call instead of once per (target, triangle).  O(M), in parallel over the triangles
-    (each writes only its own rows, so the result does not depend on the thread count): at
-    162 nodes it was a third of the fused single layer's time on 2 threads while serial."""
+    per call instead of once per (target, triangle).  Serial: O(M)."""
     nptr, near_tc, near_slot, nnptr, nnode, ring1, wsub, area3, P, gu, gw = near   # NearRule
     nq = gu.shape[0]
     nq2 = nq * nq
@@ -401,7 +399,7 @@ def near_points(x, tris, f, nu, near):
         for mv in range(nq):
             k = mu * nq + mv
             B1[k] = gu[mu] * (1.0 - gu[mv]); B2[k] = gu[mu] * gu[mv]; W[k] = gw[mu] * gw[mv] * gu[mu]
-    for t in prange(tris.shape[0]):
+    for t in range(tris.shape[0]):
         for c in range(3):
             j0 = tris[t, c]; j1 = tris[t, (c + 1) % 3]; j2 = tris[t, (c + 2) % 3]
             x00 = x[j0, 0]; x01 = x[j0, 1]; x02 = x[j0, 2]
