@@ -104,7 +104,6 @@ class CompiledLoop:
             self.second, self.mat = second[:11] + second[12:], second[11]
         self.work = tuple(np.zeros((n, 3)) for _ in range(10))
         self._no_first = np.zeros((n, 3))
-        self.reused_velocities = 0      # first steps that took an observer's velocity
         n3 = 3 * n
         # the warm start: rows, times, (rows in use, rows saved), guess, solution, saved copies
         self.warm = (np.zeros((3, n3)), np.zeros(3), np.zeros(2, np.int64), np.zeros(n3), np.zeros(n3),
@@ -175,7 +174,6 @@ class CompiledLoop:
     def _first(self, v_first):
         if v_first is None:
             return (False, self._no_first)
-        self.reused_velocities += 1
         return (True, np.ascontiguousarray(v_first, dtype=np.float64))
 
     def limits_taken(self) -> dict:

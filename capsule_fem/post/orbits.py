@@ -309,13 +309,19 @@ def _level_crossings(t, angle, step):
     return ks, times
 
 
+def _end_to_end(levels, times):
+    """(spacing, levels spanned) of crossing times at integer levels, the estimate whose
+    standard error :func:`spacing_stderr` gives; (NaN, 0) with fewer than two."""
+    if len(times) < 2:
+        return float("nan"), 0
+    span = levels[-1] - levels[0]
+    return (times[-1] - times[0]) / span, span
+
+
 def _level_period(t, angle, step):
     """Mean time between successive crossings of the levels ``k * step`` by a turning
     angle (deg); returns ``(time_per_step, steps)``, NaN if fewer than two crossings."""
-    ks, times = _level_crossings(t, angle, step)
-    if len(times) < 2:
-        return float("nan"), 0
-    return (times[-1] - times[0]) / (ks[-1] - ks[0]), ks[-1] - ks[0]
+    return _end_to_end(*_level_crossings(t, angle, step))
 
 
 def rotation_period(t, phi_unwrapped):
@@ -333,16 +339,17 @@ def spin_period(t, markers):
     the x-y plane) of equator marker 2 about the midpoint of the tip markers: the
     rolling capsule's period (4 pi for a rigid body spinning at 1/2).  Returns
     ``(period, turns)``."""
+    return _end_to_end(*_spin_crossings(t, markers))
+
+
+def _spin_crossings(t, markers):
+    """(levels, times) of :func:`spin_period`: the 360-degree crossings of the unwrapped
+    azimuth of equator marker 2 about the tips' midpoint; none for markers not (n, k >= 3, 3)."""
     m = np.asarray(markers, float)
     if m.ndim != 3 or m.shape[1] < 3:
-        return float("nan"), 0
-    return _level_period(t, _spin_angle(m), 360.0)
-
-
-def _spin_angle(m):
-    """The unwrapped azimuth (deg) of :func:`spin_period` from markers (n, k >= 3, 3)."""
+        return [], []
     d = m[:, 2] - 0.5 * (m[:, 0] + m[:, 1])
-    return np.unwrap(np.degrees(np.arctan2(d[:, 0], d[:, 1])), period=360.0)
+    return _level_crossings(t, np.unwrap(np.degrees(np.arctan2(d[:, 0], d[:, 1])), period=360.0), 360.0)
 
 
 def _finite(t, y):
@@ -356,15 +363,8 @@ def oscillation_period(t, y, hysteresis=0.25):
     crossings, a crossing counting only after ``y`` has been below
     ``mean - hysteresis * half_amplitude`` (noise does not add crossings).  Returns
     ``(period, cycles)``; NaN if fewer than two crossings or no oscillation."""
-    t = np.asarray(t, float)
-    y = np.asarray(y, float)
-    ok = np.isfinite(y)
-    t, y = t[ok], y[ok]
-    keep = _oscillation_crossings(t, y, hysteresis)
-    if len(keep) < 2:
-        return float("nan"), 0
-    n = len(keep) - 1
-    return (keep[-1] - keep[0]) / n, n
+    keep = _oscillation_crossings(*_finite(t, y), hysteresis)
+    return _end_to_end(range(len(keep)), keep)
 
 
 def _oscillation_crossings(t, y, hysteresis=0.25):
@@ -425,25 +425,25 @@ def orbit_period(t, theta_deg, phi_deg, span=None, thresholds: OrbitThresholds =
     th = np.asarray(theta_deg, float)
     if np.isfinite(th).any() and _time_mean(t, fill_nan(t, th)) < thresholds.rolling_deg:
         if markers is not None:
-            T, n = spin_period(t, markers)
+            ks, times = _spin_crossings(t, markers)          # spin_period's crossings
+            T, n = _end_to_end(ks, times)
             if np.isfinite(T):
-                m = np.asarray(markers, float)
-                se = spacing_stderr(*_level_crossings(t, _spin_angle(m), 360.0))
-                return Period(T, "membrane spin", float(n), se)
+                return Period(T, "membrane spin", float(n), spacing_stderr(ks, times))
         return Period(float("nan"), "none", 0.0)
     phu = unwrap_phi(phi_deg)
     if np.isfinite(phu).any() and np.nanmax(phu) - np.nanmin(phu) >= thresholds.rotation_deg:
-        T, n = rotation_period(t, phu)
-        if np.isfinite(T):
-            # rotation_period: T = 2 x the spacing of the 180-degree levels
-            return Period(T, "phi rotation", n / 2.0, 2.0 * spacing_stderr(*_level_crossings(t, phu, 180.0)))
+        # rotation_period: T = 2 x the spacing of the 180-degree levels
+        ks, times = _level_crossings(t, phu, 180.0)
+        half, n = _end_to_end(ks, times)
+        if np.isfinite(half):
+            return Period(2.0 * half, "phi rotation", n / 2.0, 2.0 * spacing_stderr(ks, times))
     for source, y in (("phi oscillation", phu), ("theta oscillation", None)):
         if y is None:
             y = _elevation(theta_deg, phi_deg)
-        T, n = oscillation_period(t, y)
+        keep = _oscillation_crossings(*_finite(t, y))     # oscillation_period's crossings
+        T, n = _end_to_end(range(len(keep)), keep)
         if np.isfinite(T):
-            keep = _oscillation_crossings(*_finite(t, y))
-            return Period(T, source, float(n), spacing_stderr(np.arange(len(keep)), keep))
+            return Period(T, source, float(n), spacing_stderr(range(len(keep)), keep))
     return Period(float("nan"), "none", 0.0)
 
 
