@@ -8,7 +8,9 @@ Run:  NUMBA_NUM_THREADS=2 .venv/bin/python checks/time_error.py SCENE --t-end=20
 Rules: ``fixed:F`` is the fixed rule at dt_factor F (the scene's bending cap); ``tol:T`` is
 error control at tolerance T with the scene's caps (pass them with --set); ``ab3:F`` and
 ``ab3tol:T`` the same with ``time.scheme = "ab3"``; ``tol:T:FILTER`` (and ``ab3tol:T:FILTER``)
-applies FILTER to the divided difference (second, third) before the controller sees it:
+applies FILTER to the divided difference (second, third) before the controller sees it
+(``ab3tol:T`` alone is AB3's own controller, which takes the median of the last 7 |d3|,
+capsule_fem.stepping.control; with a FILTER, the raw |d3| goes through FILTER instead):
 
 * ``medianK``: the median of the last K values of |d2| (K odd);
 * ``clipR``: |d2| no more than R times the median of the last 5 values.

@@ -157,6 +157,74 @@ def test_controlled_ab3_meets_its_tolerance_on_the_test_ode():
         assert float(np.abs(x - _exact(t_end)).max()) <= tol * t_end, tol
 
 
+# ------------------------------------------------------------------- the median filter
+def test_filtered_difference_is_the_median_of_this_and_the_recent_ones():
+    # numpy's median is the reference (an even count of values: the mean of the middle two)
+    rng = np.random.default_rng(7)
+    recent = rng.random(control.AB3_MEDIAN_OF - 1)
+    for count in range(control.AB3_MEDIAN_OF):
+        d = float(rng.random())
+        assert control.filtered_difference(recent, count, d) == np.median([d, *recent[:count]])
+
+
+# x' = -x + cos t + 0.3 |sin 7t|: a kink in the velocity every pi/7 (as the bending load's
+# mixed-area switch puts kinks in a capsule's node velocities)
+def _kinked(x, t):
+    return -x + math.cos(t) + 0.3 * abs(math.sin(7.0 * t))
+
+
+def _kinked_reference(t_end):
+    from scipy.integrate import solve_ivp
+    y, t0 = X0[0].copy(), 0.0
+    for tk in [k * math.pi / 7.0 for k in range(1, 64) if k * math.pi / 7.0 < t_end] + [t_end]:
+        # smooth between kinks: DOP853 at rtol 1e-13 is exact to ~1e-12 here
+        y = solve_ivp(lambda t, z: _kinked(z, t), (t0, tk), y, method="DOP853",
+                      rtol=1e-13, atol=1e-14).y[:, -1]
+        t0 = tk
+    return y
+
+
+def _controlled_kinked(tol, filtered, t_end=6.0, cap=0.05):
+    a, x, t, limits = AB3(error_control=True), X0.copy(), 0.0, {}
+    while t < t_end - 1e-12:
+        v = a.velocity_at(_kinked, x, t)
+        if filtered:
+            h, limit = a.propose(cap, "shear", v, tol)
+        else:          # the raw estimate, as the controller had it before the filter
+            h, limit = control.propose_step3(cap, "shear", a.difference_norm(v), a.dt_prev,
+                                             a.dt_prev2, tol)
+        limits[limit] = limits.get(limit, 0) + 1
+        h, lands = control.land_in_equal_steps(t, h, t_end)
+        x = a.step(_kinked, x, t, h)
+        t = t_end if lands else t + h
+    return float(np.abs(x - _kinked_reference(t_end)).max()), limits
+
+
+@pytest.mark.parametrize("tol", [1e-5, 1e-7])
+def test_the_filter_steps_through_kinks_within_the_tolerance(tol):
+    err, limits = _controlled_kinked(tol, True)
+    raw_err, raw_limits = _controlled_kinked(tol, False)
+    # the controller's contract on a contracting ODE: global error below tolerance x t_end
+    # (capsule_fem.stepping.control docstring), kinks included
+    assert err <= tol * 6.0, (err, limits)
+    # the raw estimate halves the step at every kink and grows it back (the chatter of the
+    # paper's heaviest case, docs/reports/performance.md section 12); the median does not
+    def chatter(lim):
+        return lim.get("shrink", 0) + lim.get("growth", 0)
+    assert chatter(limits) < 0.5 * chatter(raw_limits), (limits, raw_limits)
+    assert sum(limits.values()) <= 1.02 * sum(raw_limits.values())
+
+
+def test_up_to_three_spikes_are_ignored_and_a_lasting_rise_is_followed():
+    n = control.AB3_MEDIAN_OF - 1
+    # estimates 1000x the recent ones: the median stays at 1.0 through three such steps in
+    # a row (the chatter's episodes last two or three steps) and takes the new level at the
+    # fourth (4 of the 7 values)
+    for spikes in range(4):
+        recent = np.array([1000.0] * spikes + [1.0] * (n - spikes))
+        assert control.filtered_difference(recent, n, 1000.0) == (1000.0 if spikes == 3 else 1.0)
+
+
 # ------------------------------------------------------------------------ capsule runs
 SMALL = {
     "capsule": {"shape": "prolate", "aspect_ratio": 2.0, "mesh_level": 1, "orientation_deg": [90.0, 30.0]},
@@ -209,6 +277,8 @@ def test_resume_of_ab3_with_tolerance_is_bit_identical(fine_and_reference, tmp_p
     ck, s = crash_then_resume(_scene(), tmp_path / "crashed", 0.45)
     assert ck["t"] == pytest.approx(0.3)
     assert "ab2_v_prev2" in ck["arrays"] and "ab3_v_prev3" in ck["arrays"]
+    # the median filter's recent estimates travel with the checkpoint (a full window by t = 0.3)
+    assert ck["arrays"]["ab3_d3_recent"].shape == (control.AB3_MEDIAN_OF - 1,)
     assert_same_diagnostics(ref, tmp_path / "crashed")
     assert s["steps"] == ref_summary["steps"]
 

@@ -110,6 +110,22 @@ def test_degenerate_shapes_report_nan():
     assert (th, ph) == (pytest.approx(40.0, abs=1e-9), pytest.approx(70.0, abs=1e-9))
 
 
+@pytest.mark.parametrize("semi_axes", [(0.6, 0.9, 1.7), (1.0, 1.0, 1.0), (1.3, 1.3, 0.6)])
+def test_shape_measures_are_the_single_functions_bit_for_bit(semi_axes):
+    # the diagnostics record takes its four shape columns from shape_measures (one gyration
+    # tensor); each must be exactly what the function of that column returns, NaN included
+    # (a sphere: no axis, no in-plane ellipse; an oblate spheroid: no long axis)
+    rot = rotation_taking_z_to(jeffery_axis(35.0, 70.0), spin_deg=10.0)
+    pts, tri = ellipsoid(2, np.array(semi_axes), rot, shift=np.array([0.3, -1.0, 2.0]))
+    got = an.shape_measures(pts, tri)
+    want = dict(zip(("theta_deg", "phi_deg"), an.orientation_angles(pts, tri)),
+                taylor_deformation=an.taylor_deformation(pts, tri),
+                inclination_deg=an.inclination_angle(pts, tri))
+    assert got.keys() == want.keys()
+    for k in want:
+        assert got[k] == want[k] or (np.isnan(got[k]) and np.isnan(want[k])), k
+
+
 @pytest.mark.parametrize("level", (2, 3))
 def test_taylor_deformation_of_rotated_ellipsoid(level):
     s = np.array([0.6, 0.9, 1.7])

@@ -92,6 +92,12 @@ from capsule_fem.stepping.compiled import (
     propose_step as _propose_step,
 )
 from capsule_fem.stepping.compiled import (
+    median_with as _median_with,
+)
+from capsule_fem.stepping.compiled import (
+    push_recent as _push_recent,
+)
+from capsule_fem.stepping.compiled import (
     ab3_advance as _ab3_advance,
 )
 from capsule_fem.stepping.compiled import (
@@ -301,11 +307,12 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
     second step is AB2's, with the order-3 controller).  guard: (tri, edges, V0,
     A0, max_volume_change, max_area_change, oscillation_ratio, oscillation_steps, n_old,
     n_new, vn, res), Guards.check and the AB2 oscillation guard.  hist: (v_prev, dv_prev,
-    dt_prev, have_dv_prev, streak, v_prev2, dt_prev2, limit_counts, v_prev3, dt_prev3): the
-    history (arrays in/out; v_prev2, dt_prev2 (<= 0: none) under AB3 or a tolerance, v_prev3,
-    dt_prev3 under AB3 with a tolerance) and the count of the steps each limit set
-    (control.LIMIT_NAMES order; added to).  work: (f, u, s, uinf, area, x_new, x_mid, dv, v)
-    (N, 3) scratch.  ``dt_prev`` <= 0 means no history (the first step is Heun's).  first:
+    dt_prev, have_dv_prev, streak, v_prev2, dt_prev2, limit_counts, v_prev3, dt_prev3, recent,
+    recent_count): the history (arrays in/out; v_prev2, dt_prev2 (<= 0: none) under AB3 or a tolerance, v_prev3,
+    dt_prev3 under AB3 with a tolerance), the count of the steps each limit set
+    (control.LIMIT_NAMES order; added to), and AB3's recent |d3| (newest first) with the count
+    in use (a (1,) int array), in/out: its controller sees their median with this step's.
+    work: (f, u, s, uinf, area, x_new, x_mid, dv, v) (N, 3) scratch.  ``dt_prev`` <= 0 means no history (the first step is Heun's).  first:
     (have, v (N, 3)): with ``have``, v is v_n of the first step, already evaluated at (x, t)
     (by an observer: Model.observed_state_velocity) with the warm start advanced past its
     solve, and the loop does not evaluate it again.
@@ -320,7 +327,8 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
     ca, dt_factor, kb, bending_dt_factor, max_dt, volume_correction, tolerance, controller, order = rule
     safety, grow, shrink, start_fraction = controller
     tri, edges, V0, A0, max_dv, max_da, osc_ratio, osc_steps, n_old, n_new, vn, res = guard
-    v_prev, dv_prev, dt_prev, have_dv, streak, v_prev2, dt_prev2, limit_counts, v_prev3, dt_prev3 = hist
+    (v_prev, dv_prev, dt_prev, have_dv, streak, v_prev2, dt_prev2, limit_counts, v_prev3, dt_prev3,
+     recent, recent_count) = hist
     keep2 = tolerance > 0.0 or order == 3     # v_prev2 kept (the controller's, or AB3's)
     keep3 = tolerance > 0.0 and order == 3    # v_prev3 kept (AB3's controller)
     f, u, s, uinf, area, rhs, x_new, x_mid, dv, v = work
@@ -377,13 +385,16 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
                 v[i, 1] = u[i, 1]
                 v[i, 2] = u[i, 2]
         code = cap_code
+        have_d3 = False
+        d3_norm = 0.0
         if tolerance > 0.0 and order == 3:   # AB3.propose, then land_in_equal_steps
             have_d3 = dt_prev3 > 0.0
-            d3_norm = 0.0
+            d3_used = 0.0
             if have_d3:
                 d3_norm = _third_difference_rows(v, v_prev, v_prev2, v_prev3, dt_prev, dt_prev2,
                                                  dt_prev3)
-            h_proposed, code = _propose_step3(dt, cap_code, d3_norm, have_d3, dt_prev, dt_prev2,
+                d3_used = _median_with(recent, recent_count[0], d3_norm)
+            h_proposed, code = _propose_step3(dt, cap_code, d3_used, have_d3, dt_prev, dt_prev2,
                                               tolerance, safety, grow, shrink, start_fraction)
             h, step_lands = _land_in_equal_steps(t, h_proposed, t_event)
         elif tolerance > 0.0:    # propose_step, then land_in_equal_steps
@@ -466,6 +477,8 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
             if dt_prev2 > 0.0:
                 v_prev3[:, :] = v_prev2
             dt_prev3 = dt_prev2
+            if have_d3:
+                recent_count[0] = _push_recent(recent, recent_count[0], d3_norm)
         if keep2:
             if dt_prev > 0.0:
                 v_prev2[:, :] = v_prev

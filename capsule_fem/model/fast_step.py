@@ -85,6 +85,8 @@ class CompiledLoop:
                                            float(control.SHRINK), float(control.START_FRACTION)),
                      3 if sc.scheme == "ab3" else 2)
         self.limit_names = control.LIMIT_NAMES
+        # AB3's controller: the recent |d3| (newest first) and how many are in use
+        self._recent, self._recent_count = np.zeros(control.AB3_MEDIAN_OF - 1), np.zeros(1, np.int64)
         self.limit_counts = np.zeros(len(control.LIMIT_NAMES), np.int64)
         from capsule_fem.stepping.compiled import OSCILLATION_RATIO, OSCILLATION_STEPS
         m = tri.shape[0]
@@ -140,7 +142,8 @@ class CompiledLoop:
         advanced past that solve (Model.observed_state_velocity), so that the first step does
         not solve again; the results are the same bit for bit."""
         v_prev, dt_prev, dv_prev, streak, v_prev2, dt_prev2, *older = integrator.loop_state()
-        v_prev3, dt_prev3 = older if older else (None, None)
+        ab3 = bool(older)
+        v_prev3, dt_prev3, d3_recent = older if ab3 else (None, None, None)
         n = self.n
         if self.second is not None and not self._load_warm_start():
             return np.array(state), float(t), 0, 0.0, False, True   # a legacy warm start
@@ -151,9 +154,13 @@ class CompiledLoop:
         vp2 = np.zeros((n, 3)) if v_prev2 is None else np.array(v_prev2, dtype=np.float64, order="C")
         vp3 = np.zeros((n, 3)) if v_prev3 is None else np.array(v_prev3, dtype=np.float64, order="C")
         self.limit_counts[:] = 0
+        recent, count = self._recent, self._recent_count
+        recent[:] = 0.0
+        count[0] = 0 if d3_recent is None else len(d3_recent)
+        recent[:count[0]] = [] if d3_recent is None else d3_recent
         hist = (vp, dvp, -1.0 if dt_prev is None else float(dt_prev), have_dv, int(streak),
                 vp2, -1.0 if dt_prev2 is None else float(dt_prev2), self.limit_counts,
-                vp3, -1.0 if dt_prev3 is None else float(dt_prev3))
+                vp3, -1.0 if dt_prev3 is None else float(dt_prev3), recent, count)
         (t_new, steps, h, status, dt_new, have_dv, streak, evals,
          lands, dt_new2, dt_new3) = self._kernels.advance_ab2(x, float(t), float(t_event), float(t_stop), int(max_steps),
                                                      self.rule, self._guard, hist, self.membrane, self.stokes,
@@ -165,6 +172,8 @@ class CompiledLoop:
             older = {}
             if dt_new3 > 0.0:      # AB3's controller only
                 older = {"v_prev3": vp3, "dt_prev3": dt_new3}
+            if ab3:
+                older["d3_recent"] = recent[:count[0]].copy()
             integrator.set_loop_state(vp if dt_new > 0.0 else None, dt_new if dt_new > 0.0 else None,
                                       dvp if have_dv else None, streak, evals,
                                       vp2 if dt_new2 > 0.0 else None, dt_new2 if dt_new2 > 0.0 else None,

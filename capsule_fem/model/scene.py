@@ -450,8 +450,8 @@ class TimeSection(_Section):
         "ab2",
         description="Time integrator: \"ab2\", variable-step second-order Adams-Bashforth (one "
                     "velocity evaluation per step); \"ab3\", third order (one evaluation, "
-                    "longer steps at a given accuracy, smaller stability caps; runs in the "
-                    "Python loop); \"rk2\", Heun's method (two).")
+                    "longer steps at a given accuracy, smaller stability caps); \"rk2\", "
+                    "Heun's method (two).")
     bending_dt_factor: float = Field(
         0.2,
         description="Cap from the bending stiffness: dt <= bending_dt_factor Ca l_min^3 / kB "
@@ -484,7 +484,7 @@ class TimeSection(_Section):
         0.0,
         description="Error-controlled stepping when > 0: the bound on the estimated local error "
                     "of the node positions per unit time (AB3 - AB2 difference under scheme ab2, "
-                    "AB4 - AB3 under ab3; largest over the "
+                    "AB4 - AB3 under ab3, there the median of its last 7 steps; largest over the "
                     "nodes), in units of a per 1/gammadot; dt_factor and bending_dt_factor then "
                     "cap the step (stability) and default to 0.08 and 0.4 at viscosity_ratio 1 "
                     "(x 6/11 under ab3), "

@@ -34,6 +34,7 @@ from . import _kernels as _pk
 __all__ = [
     "principal_axes", "equivalent_ellipsoid", "long_axis", "orientation_angles",
     "axis_angles", "canonical_axis", "taylor_deformation", "plane_ellipse", "inclination_angle",
+    "shape_measures",
     "particle_stress", "intrinsic_viscosity_and_normal_stresses",
     "running_average",
 ]
@@ -56,7 +57,11 @@ def principal_axes(points, triangles):
     Returns ``(eigenvalues (3,), axes (3, 3))`` with ``axes[:, k]`` the unit
     eigenvector of ``eigenvalues[k]`` and ``eigenvalues[0] >= [1] >= [2]`` (units a^2).
     """
-    w, v = np.linalg.eigh(gyration_tensor(points, triangles))
+    return _principal(gyration_tensor(points, triangles))
+
+
+def _principal(gyration):
+    w, v = np.linalg.eigh(gyration)
     return w[::-1].copy(), v[:, ::-1].copy()
 
 
@@ -64,7 +69,11 @@ def equivalent_ellipsoid(points, triangles):
     """Semi-axes (largest first, units a) and their directions (columns) of the
     equivalent ellipsoid: semi-axis ``sqrt(5 eig)`` of the gyration tensor."""
     w, v = principal_axes(points, triangles)
-    return np.sqrt(5.0 * np.clip(w, 0.0, None)), v
+    return _semi_axes(w), v
+
+
+def _semi_axes(w):
+    return np.sqrt(5.0 * np.clip(w, 0.0, None))
 
 
 def canonical_axis(p):
@@ -99,6 +108,10 @@ def long_axis(points, triangles, axis="long", degenerate_tol=DEGENERATE_TOL):
     (relative gap), i.e. the axis is not defined: a sphere, or the long axis of an
     oblate spheroid (use ``axis="short"``, its symmetry axis, there)."""
     w, v = principal_axes(points, triangles)
+    return _axis_of(w, v, axis, degenerate_tol)
+
+
+def _axis_of(w, v, axis, degenerate_tol):
     if axis == "long":
         k, gap = 0, (w[0] - w[1]) / w[0]
     elif axis == "short":
@@ -120,7 +133,10 @@ def orientation_angles(points, triangles, axis="long", degenerate_tol=DEGENERATE
     the axis is undefined, not zero.  ``axis="short"`` reports the shortest axis
     instead (the symmetry axis of an oblate capsule).
     """
-    p = long_axis(points, triangles, axis, degenerate_tol)
+    return _angles_or_nan(long_axis(points, triangles, axis, degenerate_tol))
+
+
+def _angles_or_nan(p):
     if not np.isfinite(p).all():
         return float("nan"), float("nan")
     return axis_angles(p)
@@ -138,8 +154,7 @@ def taylor_deformation(points, triangles, plane=None, section="projection"):
     the plane.  Dimensionless, in [0, 1).
     """
     if plane is None:
-        s, _ = equivalent_ellipsoid(points, triangles)
-        return float((s[0] - s[2]) / (s[0] + s[2]))
+        return _deformation_3d(equivalent_ellipsoid(points, triangles)[0])
     major, minor, _ = plane_ellipse(points, triangles, plane, section)
     return float((major - minor) / (major + minor))
 
@@ -161,8 +176,12 @@ def plane_ellipse(points, triangles, plane="xy", section="projection"):
     """
     if plane not in _PLANES:
         raise ValueError(f"plane must be one of {sorted(_PLANES)}, got {plane!r}")
+    return _ellipse_of(gyration_tensor(points, triangles), plane, section)
+
+
+def _ellipse_of(gyration, plane, section):
     i, j = _PLANES[plane]
-    a = 5.0 * gyration_tensor(points, triangles)
+    a = 5.0 * gyration
     idx = np.ix_((i, j), (i, j))
     if section == "projection":
         w, v = np.linalg.eigh(a[idx])          # semi-axes^2, ascending
@@ -192,6 +211,23 @@ def inclination_angle(points, triangles, section="projection"):
     ``u = (y, 0, 0)``).  NaN when the in-plane profile is a circle.
     """
     return plane_ellipse(points, triangles, "xy", section)[2]
+
+
+def _deformation_3d(s):
+    return float((s[0] - s[2]) / (s[0] + s[2]))
+
+
+def shape_measures(points, triangles) -> dict:
+    """The shape columns of a diagnostics record from one gyration tensor:
+    ``theta_deg``, ``phi_deg`` (:func:`orientation_angles`), ``taylor_deformation`` (the 3-D
+    measure of :func:`taylor_deformation`) and ``inclination_deg``
+    (:func:`inclination_angle`, projection), each bitwise what that function returns (they
+    would compute the same tensor three times)."""
+    g = gyration_tensor(points, triangles)
+    w, v = _principal(g)
+    theta, phi = _angles_or_nan(_axis_of(w, v, "long", DEGENERATE_TOL))
+    return {"theta_deg": theta, "phi_deg": phi, "taylor_deformation": _deformation_3d(_semi_axes(w)),
+            "inclination_deg": _ellipse_of(g, "xy", "projection")[2]}
 
 
 # ----------------------------------------------------------------------------

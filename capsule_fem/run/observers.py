@@ -8,6 +8,8 @@ recorded state, so a run's states do not depend on what it records.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from capsule_fem.mesh.surface import enclosed_volume, surface_area
@@ -40,27 +42,22 @@ class Observer:
 def diagnostics_record(model, scene, state, t: float, V0: float) -> dict:
     """One row of diagnostics.h5 at ``state`` (see capsule_fem.rundir.diagnostics for the
     datasets); ``_energy_total`` is for the energy guard and is not stored."""
-    from capsule_fem.post.shape import (
-        inclination_angle,
-        orientation_angles,
-        particle_stress,
-        taylor_deformation,
-    )
+    from capsule_fem.post.shape import particle_stress, shape_measures
 
     tri = model.triangles
     nodes = model.nodes(state)
     f, u = model.observe(nodes, t)
-    theta, phi = orientation_angles(nodes, tri)
+    shape = shape_measures(nodes, tri)   # one gyration tensor for the four shape columns
     e = model.membrane.energy(nodes)
     e_shear = e.get("tension", e["shear"]) if model.is_drop else e["shear"]
     e_bend = e.get("bending", 0.0)
     vol = enclosed_volume(nodes, tri)
     return {
         "t": float(t),
-        "theta_deg": theta,
-        "phi_deg": phi,
-        "taylor_deformation": taylor_deformation(nodes, tri),
-        "inclination_deg": inclination_angle(nodes, tri),
+        "theta_deg": shape["theta_deg"],
+        "phi_deg": shape["phi_deg"],
+        "taylor_deformation": shape["taylor_deformation"],
+        "inclination_deg": shape["inclination_deg"],
         "volume": vol,
         "area": surface_area(nodes, tri),
         "energy_shear": float(e_shear),
@@ -81,7 +78,10 @@ def diagnostics_record(model, scene, state, t: float, V0: float) -> dict:
 def check_record_finite(rec: dict, t: float) -> None:
     """InstabilityError naming the first non-finite field of a diagnostics record."""
     for k, v in rec.items():
-        if k not in _MAY_BE_NAN and not np.all(np.isfinite(np.asarray(v, float))):
+        if k in _MAY_BE_NAN:
+            continue
+        # most fields are Python floats: math.isfinite is ~20x cheaper than the array test
+        if not (math.isfinite(v) if type(v) is float else np.all(np.isfinite(np.asarray(v, float)))):
             raise InstabilityError(f"non-finite {k} in the diagnostics record", t)
 
 

@@ -294,6 +294,32 @@ def propose_step3(cap, cap_code, d3_norm, have_d3, h_prev, h_prev2, tolerance, s
 
 
 @njit(cache=True)
+def median_with(recent, count, value):
+    """The median of ``value`` and the newest ``count`` entries of ``recent`` (newest first,
+    at most len(recent) of them): the filtered |d3| of AB3's controller (control.AB3_MEDIAN_OF);
+    an even number of values gives the mean of the middle two."""
+    m = min(count, recent.shape[0]) + 1
+    buf = np.empty(m)
+    buf[0] = value
+    for i in range(m - 1):
+        buf[i + 1] = recent[i]
+    buf.sort()
+    if m % 2 == 1:
+        return buf[m // 2]
+    return 0.5 * (buf[m // 2 - 1] + buf[m // 2])
+
+
+@njit(cache=True)
+def push_recent(recent, count, value):
+    """Put ``value`` first in ``recent`` (newest first; the oldest drops out); returns the new
+    count of entries in use."""
+    for i in range(recent.shape[0] - 1, 0, -1):
+        recent[i] = recent[i - 1]
+    recent[0] = value
+    return min(count + 1, recent.shape[0])
+
+
+@njit(cache=True)
 def land_in_equal_steps(t, h, t_event):
     """control.land_in_equal_steps: (dt_used, lands)."""
     remaining = t_event - t

@@ -1,7 +1,7 @@
 """Public handles on the per-step kernels of this subpackage, for compiled inner loops built
 in higher layers (capsule_fem.model.fast_step): the guards' fused scan and its result codes,
 the AB2 and AB3 combinations, the oscillation guard's constants and the error controller's kernels
-(step proposal, landing, the second difference; the functions of :mod:`.control` call them).  The Python loop uses the same
+(step proposal, landing, the second difference, AB3's median filter; the functions of :mod:`.control` call them).  The Python loop uses the same
 kernels (Guards.check, AB2._advance), so a compiled loop calling these does the same
 arithmetic."""
 from __future__ import annotations
@@ -20,7 +20,9 @@ from ._kernels import (
            ab3_weights,
            guard_scan,
            land_in_equal_steps,
+           median_with,
            propose_step,
+           push_recent,
            propose_step3,
            second_difference_rows,
            third_difference_rows,
@@ -43,7 +45,9 @@ __all__ = [
            "ab3_weights",
            "guard_scan",
            "land_in_equal_steps",
+           "median_with",
            "propose_step",
+           "push_recent",
            "propose_step3",
            "second_difference_rows",
            "third_difference_rows",

@@ -72,6 +72,16 @@ difference yet) follow the start rule.  AB3's real stability interval is 6/11 of
 its default caps are AB2's times AB3_CAP_SCALE = 6/11 (measured: docs/reports/stability.md
 section 6).  Its error per unit time falls as h^3 instead of h^2, so where the tolerance,
 not a cap, would set AB2's step, AB3's steps are longer at the same accuracy.
+
+AB3's estimate is filtered: the controller sees the median of |d3| at this step and at the
+last AB3_MEDIAN_OF - 1 steps taken (fewer at the start of a run: the median of those known).
+The bending load's mixed Voronoi area switches formula where a triangle corner turns obtuse,
+which puts kinks in the node velocities, where one or two steps see a third difference many
+times the smooth one; the raw estimate then halves the step and lets it
+grow back over the next steps, and half of AB3's steps sat at the ratio limits on the paper's
+heaviest case.  A median of 7 ignores up to three such steps in a row and follows a lasting
+change within four steps (docs/reports/performance.md section 13).  The filter's values are
+part of the integrator's history, so a resumed run stays bit-identical.
 """
 from __future__ import annotations
 
@@ -82,7 +92,8 @@ from . import _kernels as _k
 __all__ = ["LIMIT_NAMES", "SAFETY", "GROW", "SHRINK", "START_FRACTION", "TOLERANCE_DT_FACTOR",
            "TOLERANCE_BENDING_DT_FACTOR", "viscosity_cap_scale", "tolerance_caps", "second_difference_norm", "error_estimate",
            "error_step", "propose_step", "land_in_equal_steps", "third_difference_norm",
-           "error_estimate3", "error_step3", "propose_step3", "AB3_CAP_SCALE"]
+           "error_estimate3", "error_step3", "propose_step3", "AB3_CAP_SCALE", "AB3_MEDIAN_OF",
+           "filtered_difference"]
 
 # what set a step, by the controller kernels' codes (stepping._kernels: TOLERANCE = 0, ...)
 LIMIT_NAMES = ("tolerance", "growth", "shrink", "start", "shear", "bending", "max_dt")
@@ -100,6 +111,8 @@ TOLERANCE_BENDING_DT_FACTOR = 0.4
 # step), so the AB2 caps times 6/11 keep AB2's margin to the limit; measured for AB3 in
 # docs/reports/stability.md section 6
 AB3_CAP_SCALE = 6.0 / 11.0
+# AB3's controller takes the median of |d3| over this many steps (this one and the ones before)
+AB3_MEDIAN_OF = 7
 # the lambda range over which viscosity_cap_scale was measured (stability.md section 4b)
 _SCALE_MEASURED_UP_TO = 20.0
 
@@ -199,6 +212,12 @@ def propose_step3(cap: float, cap_limit: str, d3_norm: float | None, h_prev: flo
                                -1.0 if h_prev2 is None else float(h_prev2), float(tolerance),
                                SAFETY, GROW, SHRINK, START_FRACTION)
     return float(h), LIMIT_NAMES[code]
+
+
+def filtered_difference(recent, count: int, d_norm: float) -> float:
+    """The median of ``d_norm`` and the newest ``count`` values of ``recent`` (a float64 array
+    of AB3_MEDIAN_OF - 1 entries, newest first): what AB3's controller feeds the step rule."""
+    return float(_k.median_with(recent, int(count), float(d_norm)))
 
 
 def land_in_equal_steps(t: float, h: float, t_event: float) -> tuple[float, bool]:

@@ -279,7 +279,8 @@ class AB3(AB2):
     stability caps are smaller (control.AB3_CAP_SCALE); its error per unit time falls as h^3,
     so at a given accuracy its steps are longer wherever the caps do not set them.  Under
     error control it also keeps v_{n-3}, h_{n-3} (``v_prev3`` / ``dt_prev3``) for the AB4 - AB3
-    estimate of :mod:`capsule_fem.stepping.control`."""
+    estimate of :mod:`capsule_fem.stepping.control`, and the estimates of the last steps taken
+    (``d3_recent``, newest first), whose median with this step's the controller sees."""
 
     name = "ab3"
     order = 3
@@ -288,6 +289,10 @@ class AB3(AB2):
         super().__init__(error_control)
         self.v_prev3 = None
         self.dt_prev3 = None
+        from .control import AB3_MEDIAN_OF
+        self._recent = np.zeros(AB3_MEDIAN_OF - 1)   # |d3| of the last steps, newest first
+        self._recent_count = 0
+        self._d3_pending = None   # this step's |d3| (from propose), kept once the step is taken
 
     def difference_norm(self, v) -> float | None:
         """max over rows of |d3| from v_n = ``v`` and the history (None before three steps)."""
@@ -299,11 +304,33 @@ class AB3(AB2):
         return third_difference_norm(*rows, self.dt_prev, self.dt_prev2, self.dt_prev3)
 
     def propose(self, cap: float, cap_limit: str, v, tolerance: float) -> tuple[float, str]:
-        from .control import propose_step3
-        return propose_step3(cap, cap_limit, self.difference_norm(v), self.dt_prev,
-                             self.dt_prev2, tolerance)
+        """The step from the median of this step's |d3| and the last ones
+        (control.filtered_difference), under ``cap``."""
+        from .control import filtered_difference, propose_step3
+        d3 = self.difference_norm(v)
+        self._d3_pending = d3
+        if d3 is not None:
+            d3 = filtered_difference(self._recent, self._recent_count, d3)
+        return propose_step3(cap, cap_limit, d3, self.dt_prev, self.dt_prev2, tolerance)
+
+    @property
+    def d3_recent(self) -> np.ndarray:
+        """The |d3| of the last steps taken under error control, newest first (a copy; at most
+        control.AB3_MEDIAN_OF - 1)."""
+        return self._recent[:self._recent_count].copy()
+
+    def _set_recent(self, values) -> None:
+        values = np.asarray(values, dtype=np.float64).reshape(-1)
+        if values.size > self._recent.size:
+            raise ValueError(f"d3_recent holds at most {self._recent.size} values, got {values.size}")
+        self._recent[:] = 0.0
+        self._recent[:values.size] = values
+        self._recent_count = int(values.size)
 
     def step(self, f, x, t, dt):
+        pending, self._d3_pending = self._d3_pending, None
+        if pending is not None:
+            self._recent_count = int(_sk.push_recent(self._recent, self._recent_count, pending))
         v = self._velocity(f, x, t)
         if self.v_prev is None:
             k2 = f(x + dt * v, t + dt)
@@ -340,39 +367,53 @@ class AB3(AB2):
 
     def loop_state(self) -> tuple:
         """AB2.loop_state's tuple with (v_prev3, dt_prev3) appended (None without error control
-        or before they are known)."""
-        return super().loop_state() + (self.v_prev3, self.dt_prev3)
+        or before they are known), then the controller's recent |d3| (:attr:`d3_recent`)."""
+        return super().loop_state() + (self.v_prev3, self.dt_prev3, self.d3_recent)
 
     @property
     def _keeps_prev2(self) -> bool:
         return True      # AB3's weights need v_{n-2} whether or not the controller runs
 
     def set_loop_state(self, v_prev, dt_prev, dv_prev, streak: int, evaluations: int,
-                       v_prev2=None, dt_prev2=None, v_prev3=None, dt_prev3=None) -> None:
+                       v_prev2=None, dt_prev2=None, v_prev3=None, dt_prev3=None,
+                       d3_recent=None) -> None:
         if not self.error_control and v_prev3 is not None:
             raise ValueError("v_prev3 is the error controller's history (error_control is off)")
         super().set_loop_state(v_prev, dt_prev, dv_prev, streak, evaluations, v_prev2, dt_prev2)
         self.v_prev3 = v_prev3
         self.dt_prev3 = None if dt_prev3 is None else float(dt_prev3)
+        if d3_recent is not None:
+            self._set_recent(d3_recent)
+        self._d3_pending = None
 
     def history(self) -> dict:
         h = super().history()
         if h and self.error_control and self.v_prev3 is not None:
             h.update(v_prev3=self.v_prev3.copy(), dt_prev3=self.dt_prev3)
+        if h and self.error_control and self._recent_count:
+            h["d3_recent"] = self.d3_recent
         return h
 
     def restore(self, history: dict) -> None:
         super().restore(history)
         self.v_prev3 = self.dt_prev3 = None
-        if (self.v_prev is not None and self.error_control
-                and history.get("v_prev3") is not None):
-            self.v_prev3 = np.array(history["v_prev3"], dtype=np.float64)
-            self.dt_prev3 = float(history["dt_prev3"])
+        self._set_recent(())
+        self._d3_pending = None
+        if self.v_prev is not None and self.error_control:
+            if history.get("v_prev3") is not None:
+                self.v_prev3 = np.array(history["v_prev3"], dtype=np.float64)
+                self.dt_prev3 = float(history["dt_prev3"])
+            # absent in checkpoints written before the filter: the median then starts
+            # from this step's estimate alone
+            if history.get("d3_recent") is not None:
+                self._set_recent(history["d3_recent"])
 
     def reset(self) -> None:
         super().reset()
         self.v_prev3 = None
         self.dt_prev3 = None
+        self._set_recent(())
+        self._d3_pending = None
 
 
 
