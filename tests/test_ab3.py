@@ -212,6 +212,8 @@ def test_the_filter_steps_through_kinks_within_the_tolerance(tol):
     def chatter(lim):
         return lim.get("shrink", 0) + lim.get("growth", 0)
     assert chatter(limits) < 0.5 * chatter(raw_limits), (limits, raw_limits)
+    # and not at the price of more steps: measured 0.99x (1e-5) and 1.002x (1e-7) the raw
+    # estimate's count (docs/reports/performance.md section 13); 2 % is the slack allowed
     assert sum(limits.values()) <= 1.02 * sum(raw_limits.values())
 
 
