@@ -227,6 +227,29 @@ def test_up_to_three_spikes_are_ignored_and_a_lasting_rise_is_followed():
         assert control.filtered_difference(recent, n, 1000.0) == (1000.0 if spikes == 3 else 1.0)
 
 
+def test_history_keeps_the_recent_estimates_and_an_older_one_starts_the_filter_empty():
+    a, x, t, h = AB3(error_control=True), X0.copy(), 0.0, 0.01
+    for _ in range(12):
+        v = a.velocity_at(_f, x, t)
+        a.propose(0.02, "shear", v, 1e-6)
+        x, t = a.step(_f, x, t, h), t + h
+    hist = a.history()
+    # the last AB3_MEDIAN_OF - 1 estimates (steps 4 to 12 had one each), newest first
+    assert hist["d3_recent"].shape == (control.AB3_MEDIAN_OF - 1,)
+    b = AB3(error_control=True)
+    b.restore(hist)
+    assert np.array_equal(b.d3_recent, a.d3_recent)
+    # a history written before the filter (no "d3_recent"): an empty filter, which refills
+    del hist["d3_recent"]
+    c = AB3(error_control=True)
+    c.restore(hist)
+    assert c.d3_recent.size == 0
+    v = c.velocity_at(_f, x, t)
+    c.propose(0.02, "shear", v, 1e-6)
+    c.step(_f, x, t, h)
+    assert c.d3_recent.size == 1
+
+
 # ------------------------------------------------------------------------ capsule runs
 SMALL = {
     "capsule": {"shape": "prolate", "aspect_ratio": 2.0, "mesh_level": 1, "orientation_deg": [90.0, 30.0]},
