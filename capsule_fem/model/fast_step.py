@@ -85,8 +85,7 @@ class CompiledLoop:
                                            float(control.SHRINK), float(control.START_FRACTION)),
                      3 if sc.scheme == "ab3" else 2)
         self.limit_names = control.LIMIT_NAMES
-        # AB3's controller: the recent |d3| (newest first) and how many are in use
-        self._recent, self._recent_count = np.zeros(control.AB3_MEDIAN_OF - 1), np.zeros(1, np.int64)
+        self._recent_size = control.AB3_MEDIAN_OF - 1   # AB3's controller: the recent |d3| kept
         self.limit_counts = np.zeros(len(control.LIMIT_NAMES), np.int64)
         from capsule_fem.stepping.compiled import OSCILLATION_RATIO, OSCILLATION_STEPS
         m = tri.shape[0]
@@ -154,10 +153,11 @@ class CompiledLoop:
         vp2 = np.zeros((n, 3)) if v_prev2 is None else np.array(v_prev2, dtype=np.float64, order="C")
         vp3 = np.zeros((n, 3)) if v_prev3 is None else np.array(v_prev3, dtype=np.float64, order="C")
         self.limit_counts[:] = 0
-        recent, count = self._recent, self._recent_count
-        recent[:] = 0.0
-        count[0] = 0 if d3_recent is None else len(d3_recent)
-        recent[:count[0]] = [] if d3_recent is None else d3_recent
+        # AB3's recent |d3| (newest first) and how many are in use, in and out of the kernel
+        recent, count = np.zeros(self._recent_size), np.zeros(1, np.int64)
+        if d3_recent is not None:
+            recent[:len(d3_recent)] = d3_recent
+            count[0] = len(d3_recent)
         hist = (vp, dvp, -1.0 if dt_prev is None else float(dt_prev), have_dv, int(streak),
                 vp2, -1.0 if dt_prev2 is None else float(dt_prev2), self.limit_counts,
                 vp3, -1.0 if dt_prev3 is None else float(dt_prev3), recent, count)
