@@ -74,7 +74,7 @@ def keys():
 
 def render() -> str:
     """The whole page, as text."""
-    from capsule_fem.model.scene import ACCURACY_KEY, ACCURACY_PRESETS, MAX_RECORDS, Scene
+    from capsule_fem.model.scene import ACCURACY_KEY, ACCURACY_PRESETS, MAX_RECORDS, SCHEME_PRESETS, Scene
 
     out = [
         "# Scene keys",
@@ -114,6 +114,11 @@ def render() -> str:
     for name, sections in ACCURACY_PRESETS.items():
         sets = ", ".join(f"`{sec}.{k} = {_toml(v)}`" for sec, table in sections.items()
                          for k, v in table.items())
+        for scheme, presets in SCHEME_PRESETS.items():
+            if name in presets:
+                other = ", ".join(f"`{sec}.{k} = {_toml(v)}`" for sec, table in presets[name].items()
+                                  for k, v in table.items())
+                sets += f" (with `time.scheme = \"{scheme}\"`: {other} instead)"
         out.append(f"| `\"{name}\"` | {sets} |")
     out += ["", "## Limits on the number of outputs", "",
             "A scene is also refused when `time.t_end` divided by an output interval would give "

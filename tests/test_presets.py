@@ -25,6 +25,9 @@ from capsule_fem.model.scene import (Scene,
 
 # documented preset values: (mesh_level, tolerance); the caps every preset resolves to
 DOCUMENTED = {"draft": (2, 1e-5), "paper": (2, 1e-6), "converged": (3, 1e-6)}
+# the same presets in a scene with time.scheme = "ab3" (third order: the same accuracy at a
+# looser tolerance; docs/reports/performance.md section 14, docs/guide/speed-and-accuracy.md)
+DOCUMENTED_AB3 = {"draft": (2, 1e-4), "paper": (2, 1e-5), "converged": (3, 1e-6)}
 CAPS = (0.08, 0.4)   # (dt_factor, bending_dt_factor) under a tolerance
 
 
@@ -40,6 +43,29 @@ def test_preset_resolves_to_documented_values(name):
     changed = {(sec, k) for sec in d for k in d[sec] if d[sec][k] != base[sec].get(k)}
     assert changed <= {("capsule", "mesh_level"), ("time", "tolerance"), ("time", "dt_factor"),
                        ("time", "bending_dt_factor")}
+
+
+@pytest.mark.parametrize("name", sorted(DOCUMENTED_AB3))
+def test_ab3_preset_resolves_to_its_documented_tolerance(name):
+    s = parse_scene({"accuracy": name, "time": {"scheme": "ab3"}})
+    assert (s.time.scheme, s.capsule.mesh_level, s.time.tolerance) == ("ab3", *DOCUMENTED_AB3[name])
+    # the caps are AB3's own under a tolerance (AB2's times 6/11), as without a preset
+    plain = parse_scene({"time": {"scheme": "ab3", "tolerance": DOCUMENTED_AB3[name][1]}})
+    assert (s.time.dt_factor, s.time.bending_dt_factor) == (plain.time.dt_factor, plain.time.bending_dt_factor)
+    # nothing else moves: the scene equals the same keys written out without a preset
+    written = parse_scene({"capsule": {"mesh_level": DOCUMENTED_AB3[name][0]},
+                           "time": {"scheme": "ab3", "tolerance": DOCUMENTED_AB3[name][1]}})
+    assert scene_to_dict(s) == scene_to_dict(written)
+    # an explicit tolerance still wins, and the resolved value is what the TOML keeps
+    assert parse_scene({"accuracy": name, "time": {"scheme": "ab3", "tolerance": 1e-6}}).time.tolerance == 1e-6
+    assert tomllib.loads(scene_to_toml(s))["time"]["tolerance"] == DOCUMENTED_AB3[name][1]
+
+
+def test_scheme_chosen_by_set_picks_its_preset_tolerance(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text('accuracy = "paper"\n[time]\nt_end = 1.0\n')
+    assert load_scene(p).time.tolerance == DOCUMENTED["paper"][1]
+    assert load_scene(p, overrides=['time.scheme="ab3"']).time.tolerance == DOCUMENTED_AB3["paper"][1]
 
 
 def test_absent_preset_is_todays_behaviour():

@@ -33,6 +33,10 @@ then apply unless given):
                                               steps; at most 3.5e-4 of the spatial error)
     converged  mesh_level 3, tolerance 1e-6
 
+With ``time.scheme = "ab3"`` (SCHEME_PRESETS, :func:`preset_defaults`) draft is tolerance 1e-4
+and paper 1e-5: third order reaches those accuracies at looser tolerances (its time errors
+there are 0.27-0.47x and 0.08-0.22x the fixed rule's on the same cases; section 14).
+
 Before 0.2 the presets were fixed rules (draft: dt_factor 0.05, paper and converged: 0.02);
 ``time.tolerance = 0`` with ``time.dt_factor`` given restores a fixed rule under any preset.
 The paper's example scenes (examples/paper/) name no preset and keep its fixed rule.
@@ -78,7 +82,7 @@ else:  # pragma: no cover
 __all__ = ["SceneError", "Scene", "CapsuleSection", "MembraneSection", "FlowSection",
            "TimeSection", "OutputSection", "load_scene", "parse_scene", "scene_to_toml",
            "scene_to_dict", "scene_from_toml", "apply_overrides", "SHAPES", "LAWS", "FLOWS", "SCHEMES",
-           "ACCURACY_PRESETS", "RESUMABLE_CHANGES", "scene_differences", "os_error_reason"]
+           "ACCURACY_PRESETS", "SCHEME_PRESETS", "preset_defaults", "RESUMABLE_CHANGES", "scene_differences", "os_error_reason"]
 
 SHAPES = ("sphere", "prolate", "oblate")
 LAWS = ("skalak", "neo-hookean", "tension")
@@ -94,6 +98,15 @@ ACCURACY_PRESETS = {
     "paper": {"capsule": {"mesh_level": 2}, "time": {"tolerance": 1e-6}},
     "converged": {"capsule": {"mesh_level": 3}, "time": {"tolerance": 1e-6}},
 }
+# what a preset sets instead for a scene of another time-stepping scheme, {scheme: {preset:
+# {section: {key: value}}}} over ACCURACY_PRESETS (preset_defaults).  AB3's error per unit
+# time falls as h^3, so it reaches a preset's accuracy at a looser tolerance: on the
+# speed-accuracy cases its time errors at 1e-4 are 0.27-0.47x, at 1e-5 0.08-0.22x those of
+# the fixed rule dt_factor 0.02, and on the paper's heaviest case both stay within 0.8 of
+# every error bar of the fixed rule (docs/reports/performance.md section 14); "converged"
+# was not measured looser and keeps 1e-6
+SCHEME_PRESETS = {"ab3": {"draft": {"time": {"tolerance": 1e-4}},
+                          "paper": {"time": {"tolerance": 1e-5}}}}
 ACCURACY_KEY = "accuracy"
 # the message for a TOML text nested deeper than the reader (tomllib recurses) can go
 TOO_DEEP = "arrays or inline tables nested too deeply"
@@ -747,6 +760,16 @@ def apply_overrides(data: dict, overrides) -> dict:
     return out
 
 
+def preset_defaults(name: str, scheme: str = "ab2") -> dict:
+    """The defaults that accuracy preset ``name`` sets in a scene whose ``time.scheme`` is
+    ``scheme``: ACCURACY_PRESETS[name] with SCHEME_PRESETS[scheme][name] over it,
+    {section: {key: value}} (KeyError for an unknown preset)."""
+    out = {sec: dict(keys) for sec, keys in ACCURACY_PRESETS[name].items()}
+    for sec, keys in SCHEME_PRESETS.get(scheme, {}).get(name, {}).items():
+        out.setdefault(sec, {}).update(keys)
+    return out
+
+
 def _apply_preset(data: dict, source: str) -> tuple[dict, str | None]:
     """Remove the top-level ``accuracy`` key and fill in the defaults of its preset
     (keys present in the data win).  Returns (data, preset name or None)."""
@@ -758,7 +781,9 @@ def _apply_preset(data: dict, source: str) -> tuple[dict, str | None]:
         raise SceneError(f"{source}: {ACCURACY_KEY}: unknown accuracy preset (got {_short(name)}); "
                          f"allowed: {allowed} (or no {ACCURACY_KEY} key)")
     out = {k: v for k, v in data.items() if k != ACCURACY_KEY}
-    for sec, keys in ACCURACY_PRESETS[name].items():
+    time = out.get("time")
+    scheme = time.get("scheme", "ab2") if isinstance(time, dict) else "ab2"
+    for sec, keys in preset_defaults(name, scheme if isinstance(scheme, str) else "ab2").items():
         table = out.get(sec, {})
         if isinstance(table, dict):  # a non-table is reported by the validation below
             out[sec] = {**keys, **table}
