@@ -318,20 +318,20 @@ def _end_to_end(levels, times):
     return (times[-1] - times[0]) / span, span
 
 
-def _level_period(t, angle, step):
-    """Mean time between successive crossings of the levels ``k * step`` by a turning
-    angle (deg); returns ``(time_per_step, steps)``, NaN if fewer than two crossings."""
-    return _end_to_end(*_level_crossings(t, angle, step))
-
-
 def rotation_period(t, phi_unwrapped):
     """Jeffery period from a turning axis: ``2 x`` the mean time between successive
     crossings of the levels ``phi = 0 mod 180`` (axis in the vorticity-gradient plane,
     where a Jeffery orbit turns fastest and phi'' = 0, so linear interpolation of the
     crossing time is most accurate).  Returns ``(period, half_turns)``; NaN if fewer
     than two crossings."""
-    half, n = _level_period(t, phi_unwrapped, 180.0)
-    return 2.0 * half, n
+    return _rotation(*_level_crossings(t, phi_unwrapped, 180.0))[:2]
+
+
+def _rotation(levels, times):
+    """(period, half turns, standard error) of :func:`rotation_period` from its crossings of
+    the 180-degree levels: twice their end-to-end spacing."""
+    half, n = _end_to_end(levels, times)
+    return 2.0 * half, n, 2.0 * spacing_stderr(levels, times)
 
 
 def spin_period(t, markers):
@@ -432,11 +432,9 @@ def orbit_period(t, theta_deg, phi_deg, span=None, thresholds: OrbitThresholds =
         return Period(float("nan"), "none", 0.0)
     phu = unwrap_phi(phi_deg)
     if np.isfinite(phu).any() and np.nanmax(phu) - np.nanmin(phu) >= thresholds.rotation_deg:
-        # rotation_period: T = 2 x the spacing of the 180-degree levels
-        ks, times = _level_crossings(t, phu, 180.0)
-        half, n = _end_to_end(ks, times)
-        if np.isfinite(half):
-            return Period(2.0 * half, "phi rotation", n / 2.0, 2.0 * spacing_stderr(ks, times))
+        T, n, stderr = _rotation(*_level_crossings(t, phu, 180.0))   # rotation_period's
+        if np.isfinite(T):
+            return Period(T, "phi rotation", n / 2.0, stderr)
     for source, y in (("phi oscillation", phu), ("theta oscillation", None)):
         if y is None:
             y = _elevation(theta_deg, phi_deg)
