@@ -27,7 +27,7 @@ from capsule_fem.model.scene import (Scene,
 DOCUMENTED = {"draft": (2, 1e-5), "paper": (2, 1e-6), "converged": (3, 1e-6)}
 # the same presets in a scene with time.scheme = "ab3" (third order: the same accuracy at a
 # looser tolerance; docs/reports/performance.md section 14, docs/guide/speed-and-accuracy.md)
-DOCUMENTED_AB3 = {"draft": (2, 1e-4), "paper": (2, 1e-5), "converged": (3, 1e-6)}
+DOCUMENTED_AB3 = {"draft": (2, 1e-4), "paper": (2, 1e-5), "converged": (3, 1e-5)}
 CAPS = (0.08, 0.4)   # (dt_factor, bending_dt_factor) under a tolerance
 
 

@@ -33,9 +33,10 @@ then apply unless given):
                                               steps; at most 3.5e-4 of the spatial error)
     converged  mesh_level 3, tolerance 1e-6
 
-With ``time.scheme = "ab3"`` (SCHEME_PRESETS, :func:`preset_defaults`) draft is tolerance 1e-4
-and paper 1e-5: third order reaches those accuracies at looser tolerances (its time errors
-there are 0.27-0.47x and 0.08-0.22x the fixed rule's on the same cases; section 14).
+With ``time.scheme = "ab3"`` (SCHEME_PRESETS, :func:`preset_defaults`) draft is tolerance 1e-4,
+paper and converged 1e-5: third order reaches those accuracies at looser tolerances (its time
+errors there are 0.27-0.47x and 0.08-0.22x the fixed rule's on the same cases; at level 3,
+1e-5 gives the results of 1e-6; section 14).
 
 Before 0.2 the presets were fixed rules (draft: dt_factor 0.05, paper and converged: 0.02);
 ``time.tolerance = 0`` with ``time.dt_factor`` given restores a fixed rule under any preset.
@@ -103,10 +104,11 @@ ACCURACY_PRESETS = {
 # time falls as h^3, so it reaches a preset's accuracy at a looser tolerance: on the
 # speed-accuracy cases its time errors at 1e-4 are 0.27-0.47x, at 1e-5 0.08-0.22x those of
 # the fixed rule dt_factor 0.02, and on the paper's heaviest case both stay within 0.8 of
-# every error bar of the fixed rule (docs/reports/performance.md section 14); "converged"
-# was not measured looser and keeps 1e-6
+# every error bar of the fixed rule; at level 3 ("converged") 1e-5 gives AB3's 1e-6 results
+# to 0.001 of their error bars, in 1.13x fewer steps (docs/reports/performance.md section 14)
 SCHEME_PRESETS = {"ab3": {"draft": {"time": {"tolerance": 1e-4}},
-                          "paper": {"time": {"tolerance": 1e-5}}}}
+                          "paper": {"time": {"tolerance": 1e-5}},
+                          "converged": {"time": {"tolerance": 1e-5}}}}
 ACCURACY_KEY = "accuracy"
 # the message for a TOML text nested deeper than the reader (tomllib recurses) can go
 TOO_DEEP = "arrays or inline tables nested too deeply"
