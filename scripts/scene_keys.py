@@ -111,14 +111,15 @@ def render() -> str:
             "the defaults of the tables above apply. What each preset costs and how accurate it is: "
             "[Speed and accuracy](speed-and-accuracy.md).", "",
             "| preset | sets |", "|---|---|"]
-    for name, sections in ACCURACY_PRESETS.items():
-        sets = ", ".join(f"`{sec}.{k} = {_toml(v)}`" for sec, table in sections.items()
+    def assignments(sections):
+        return ", ".join(f"`{sec}.{k} = {_toml(v)}`" for sec, table in sections.items()
                          for k, v in table.items())
+
+    for name, sections in ACCURACY_PRESETS.items():
+        sets = assignments(sections)
         for scheme, presets in SCHEME_PRESETS.items():
             if name in presets:
-                other = ", ".join(f"`{sec}.{k} = {_toml(v)}`" for sec, table in presets[name].items()
-                                  for k, v in table.items())
-                sets += f" (with `time.scheme = \"{scheme}\"`: {other} instead)"
+                sets += f" (with `time.scheme = \"{scheme}\"`: {assignments(presets[name])} instead)"
         out.append(f"| `\"{name}\"` | {sets} |")
     out += ["", "## Limits on the number of outputs", "",
             "A scene is also refused when `time.t_end` divided by an output interval would give "
