@@ -237,9 +237,9 @@ def test_the_step_after_a_record_takes_the_observed_velocity(tmp_path, monkeypat
     given = []
     advance = CompiledLoop.advance
 
-    def spy(self, state, t, t_event, t_stop, max_steps, integrator, v_first=None):
+    def spy(self, state, t, t_event, t_stop, max_steps, integrator, v_first=None, **kw):
         given.append(v_first is not None)
-        return advance(self, state, t, t_event, t_stop, max_steps, integrator, v_first)
+        return advance(self, state, t, t_event, t_stop, max_steps, integrator, v_first, **kw)
 
     monkeypatch.setattr(CompiledLoop, "advance", spy)
     for lam in (1.0, 5.0):

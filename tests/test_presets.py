@@ -4,7 +4,8 @@ The expected values below are the documented ones (docs/reports/performance.md, 
 docs/guide/speed-and-accuracy.md and the scene module's docstring), written out here rather
 than read from ``ACCURACY_PRESETS``, so a change of the code's table without the
 documentation fails here.  Since 0.2 every preset is error-controlled: a mesh level and a
-``time.tolerance``, under the stability caps dt_factor 0.08 and bending_dt_factor 0.4.
+``time.tolerance``, under the stability caps dt_factor 0.08 and bending_dt_factor 0.4; in 0.2 they also came to interpolate the diagnostics records (``output.interpolate_diagnostics = true``,
+docs/reports/performance.md section 15), except where a scene turns the tolerance off.
 """
 from __future__ import annotations
 
@@ -38,11 +39,12 @@ def test_preset_resolves_to_documented_values(name):
     assert s.accuracy == name
     assert (s.capsule.mesh_level, s.time.tolerance) == (level, tol)
     assert (s.time.dt_factor, s.time.bending_dt_factor) == CAPS
+    assert s.output.interpolate_diagnostics is True
     # every other key keeps its default: the preset touches only what it documents
     d, base = scene_to_dict(s), scene_to_dict(Scene())
     changed = {(sec, k) for sec in d for k in d[sec] if d[sec][k] != base[sec].get(k)}
     assert changed <= {("capsule", "mesh_level"), ("time", "tolerance"), ("time", "dt_factor"),
-                       ("time", "bending_dt_factor")}
+                       ("time", "bending_dt_factor"), ("output", "interpolate_diagnostics")}
 
 
 @pytest.mark.parametrize("name", sorted(DOCUMENTED_AB3))
@@ -54,7 +56,8 @@ def test_ab3_preset_resolves_to_its_documented_tolerance(name):
     assert (s.time.dt_factor, s.time.bending_dt_factor) == (plain.time.dt_factor, plain.time.bending_dt_factor)
     # nothing else moves: the scene equals the same keys written out without a preset
     written = parse_scene({"capsule": {"mesh_level": DOCUMENTED_AB3[name][0]},
-                           "time": {"scheme": "ab3", "tolerance": DOCUMENTED_AB3[name][1]}})
+                           "time": {"scheme": "ab3", "tolerance": DOCUMENTED_AB3[name][1]},
+                           "output": {"interpolate_diagnostics": True}})
     assert scene_to_dict(s) == scene_to_dict(written)
     # an explicit tolerance still wins, and the resolved value is what the TOML keeps
     assert parse_scene({"accuracy": name, "time": {"scheme": "ab3", "tolerance": 1e-6}}).time.tolerance == 1e-6
@@ -81,9 +84,14 @@ def test_explicit_keys_override_the_preset(tmp_path):
     assert (s.capsule.mesh_level, s.time.dt_factor, s.time.tolerance) == (3, 0.01, 1e-6)
     s = parse_scene({"accuracy": "draft", "capsule": {"mesh_level": 3, "shape": "sphere"}})
     assert (s.capsule.mesh_level, s.time.tolerance, s.capsule.shape) == (3, 1e-5, "sphere")
-    # tolerance 0 with an explicit dt_factor restores a fixed rule under a preset
+    # tolerance 0 with an explicit dt_factor restores a fixed rule under a preset, which
+    # then lands on its records (interpolation needs the controller's history)
     s = parse_scene({"accuracy": "paper", "time": {"tolerance": 0.0, "dt_factor": 0.02}})
     assert (s.time.tolerance, s.time.dt_factor) == (0.0, 0.02)
+    assert s.output.interpolate_diagnostics is False
+    # ... and a preset scene may keep the landing with an explicit false
+    s = parse_scene({"accuracy": "paper", "output": {"interpolate_diagnostics": False}})
+    assert (s.time.tolerance, s.output.interpolate_diagnostics) == (1e-6, False)
     # --set overrides win too, and --set may choose the preset itself
     p = tmp_path / "s.toml"
     p.write_text('accuracy = "draft"\n[time]\nt_end = 1.0\n')
@@ -169,3 +177,34 @@ def test_draft_run_end_to_end_and_resume(tmp_path):
     s2 = run(longer, out, resume=True, quiet=True)
     assert s2["t_final"] == pytest.approx(0.3, abs=1e-12)
     assert scene_from_toml((out / "scene.toml").read_text()).accuracy == "draft"
+
+
+@pytest.mark.parametrize("over", [
+    {"time": {"tolerance": 0.0, "dt_factor": 0.02}},          # the fixed rule under a preset
+    {"output": {"interpolate_diagnostics": False}},           # landing under a preset
+], ids=["tolerance-0", "landing"])
+def test_resolved_text_keeps_keys_set_back_to_their_defaults(over):
+    # a resolved scene leaves a key at its default out of the text (LEFT_OUT_AT_DEFAULT);
+    # read back, the preset must not fill it in again (it did for tolerance 0 before 0.2)
+    s = parse_scene({"accuracy": "paper", **over})
+    back = scene_from_toml(scene_to_toml(s))
+    assert back == s and back.accuracy == "paper"
+
+
+def test_resume_of_a_landing_preset_run_names_the_interpolation(tmp_path):
+    # a run directory made with a preset before the presets interpolated records holds the
+    # text a preset scene with interpolate_diagnostics = false writes today: resuming it
+    # from the preset alone must be refused by name, and --set ...=false continue it
+    from capsule_fem.run.runner import RunError, run
+    p = tmp_path / "s.toml"
+    p.write_text('accuracy = "draft"\n[capsule]\nmesh_level = 1\n[time]\nt_end = 0.1\n'
+                 '[output]\ndiagnostics_every = 0.05\nvtk_every = 0.0\ncheckpoint_every = 0.05\n')
+    out = tmp_path / "run"
+    run(load_scene(p, overrides=["output.interpolate_diagnostics=false"]), out, quiet=True)
+    assert "interpolate_diagnostics" not in (out / "scene.toml").read_text()
+    longer = ["time.t_end=0.2"]
+    with pytest.raises(RunError, match=r"output\.interpolate_diagnostics \(checkpoint: False, now: True\)"):
+        run(load_scene(p, overrides=longer), out, resume=True, quiet=True)
+    s = run(load_scene(p, overrides=longer + ["output.interpolate_diagnostics=false"]), out,
+            resume=True, quiet=True)
+    assert s["t_final"] == pytest.approx(0.2, abs=1e-12)

@@ -294,8 +294,8 @@ def _unit_normals(x, tri, out):
 
 
 @njit(cache=True, error_model="numpy")
-def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, stokes, second, mat, warm,
-                work, first):
+def advance_ab2(x, t, t_event, t_cross, t_stop, max_steps, rule, guard, hist, membrane, stokes, second,
+                mat, warm, work, first):
     """AB2 steps of Segment._step from (x, t) until a step lands on ``t_event``, t reaches
     ``t_stop``, ``max_steps`` steps were taken, or a guard trips: the fixed rule, or with
     tolerance > 0 the error controller (v_n first, control.propose_step, then
@@ -312,18 +312,21 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
     dt_prev3 under AB3 with a tolerance), the count of the steps each limit set
     (control.LIMIT_NAMES order; added to), and AB3's recent |d3| (newest first) with the count
     in use (a (1,) int array), in/out: its controller sees their median with this step's.
-    work: (f, u, s, uinf, area, x_new, x_mid, dv, v) (N, 3) scratch.  ``dt_prev`` <= 0 means no history (the first step is Heun's).  first:
+    work: (f, u, s, uinf, area, rhs, x_new, x_mid, dv, v, x_old) (N, 3) scratch.  ``dt_prev`` <= 0 means no history (the first step is Heun's).  first:
     (have, v (N, 3)): with ``have``, v is v_n of the first step, already evaluated at (x, t)
     (by an observer: Model.observed_state_velocity) with the warm start advanced past its
     solve, and the loop does not evaluate it again.
 
     Returns (t, steps, dt of the last step, status, dt_prev, have_dv_prev, streak,
-    evaluations, lands, dt_prev2, dt_prev3).  Status LANDED: the last step landed on t_event (``lands``) or t
+    evaluations, lands, dt_prev2, dt_prev3, crossed, t_old).  Status LANDED: the last step landed on t_event (``lands``) or t
     reached t_stop; MAX_STEPS; GUARD: a guard (Guards.check or the oscillation guard) would
     raise on the next step, which is NOT taken: x, t and the history are those before it
     (the caller repeats it in Python, which raises the same error with its message); also
     when a GMRES solve of the step stopped at max_iterations (the Python step repeats it,
-    with its warning)."""
+    with its warning).  ``crossed``: the last step ended at or after ``t_cross`` (a record
+    time it passed, output.interpolate_diagnostics; inf: none) and the loop stopped there
+    (status LANDED), with the state at the start of that step in x_old (work[10]) and its
+    time t_old."""
     ca, dt_factor, kb, bending_dt_factor, max_dt, volume_correction, tolerance, controller, order = rule
     safety, grow, shrink, start_fraction = controller
     tri, edges, V0, A0, max_dv, max_da, osc_ratio, osc_steps, n_old, n_new, vn, res = guard
@@ -331,7 +334,9 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
      recent, recent_count) = hist
     keep2 = tolerance > 0.0 or order == 3     # v_prev2 kept (the controller's, or AB3's)
     keep3 = tolerance > 0.0 and order == 3    # v_prev3 kept (AB3's controller)
-    f, u, s, uinf, area, rhs, x_new, x_mid, dv, v = work
+    f, u, s, uinf, area, rhs, x_new, x_mid, dv, v, x_old = work
+    crossed = False
+    t_old = t
     velocity_work = (f, u, s, uinf, area, rhs)
     max_iterations = 0
     if second is not None:
@@ -485,6 +490,11 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
             dt_prev2 = dt_prev
         if tolerance > 0.0:
             limit_counts[code] += 1
+        t_next = t_event if step_lands else t + h
+        if t_next >= t_cross:     # a record inside (or at the end of) this step: its start kept
+            crossed = True
+            t_old = t
+            x_old[:, :] = x
         for i in range(n):
             for k in range(3):
                 x[i, k] = x_new[i, k]
@@ -501,15 +511,19 @@ def advance_ab2(x, t, t_event, t_stop, max_steps, rule, guard, hist, membrane, s
         streak = new_streak
         dt_prev = h
         h_last = h
-        t = t_event if step_lands else t + h
+        t = t_next
         steps += 1
         evaluations += step_evaluations
         if step_lands:
             status = LANDED
             lands = True
             break
+        if crossed:
+            status = LANDED
+            break
     if status == GUARD and second is not None:   # the step not taken: its warm start back
         W[:, :] = W_saved
         T[:] = T_saved
         counts[0] = counts[1]
-    return t, steps, h_last, status, dt_prev, have_dv, streak, evaluations, lands, dt_prev2, dt_prev3
+    return (t, steps, h_last, status, dt_prev, have_dv, streak, evaluations, lands, dt_prev2, dt_prev3,
+            crossed, t_old)

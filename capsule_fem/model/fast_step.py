@@ -37,6 +37,7 @@ into the current form).
 """
 from __future__ import annotations
 
+import math
 import os
 
 import numpy as np
@@ -103,7 +104,9 @@ class CompiledLoop:
         if self.stokes is None:           # lambda != 1: the groups without the matrix, which
             second = model.solver.compiled_second_kind()   # may be None (matrix-free)
             self.second, self.mat = second[:11] + second[12:], second[11]
-        self.work = tuple(np.zeros((n, 3)) for _ in range(10))
+        self.work = tuple(np.zeros((n, 3)) for _ in range(11))
+        # after advance: whether its last step passed t_cross, and that step's start
+        self.crossed, self.x_old, self.t_old = False, self.work[10], 0.0
         self._no_first = np.zeros((n, 3))
         n3 = 3 * n
         # the warm start: rows, times, (rows in use, rows saved), guess, solution, saved copies
@@ -132,14 +135,19 @@ class CompiledLoop:
             return None
         return cls(scene, model, guards)
 
-    def advance(self, state, t, t_event, t_stop, max_steps, integrator, v_first=None):
+    def advance(self, state, t, t_event, t_stop, max_steps, integrator, v_first=None,
+                t_cross=math.inf):
         """Steps from (``state``, ``t``) as Segment._step would take them (see
         `capsule_fem.model._step_kernels.advance_ab2`), the integrator's history taken over
         and handed back.  Returns (new state (a new array), t, steps, dt of the last step,
         lands, guard): ``guard`` True when the next step would trip a guard (not taken).
         ``v_first``: d(state)/dt at (state, t) already evaluated, with the solver's warm start
         advanced past that solve (Model.observed_state_velocity), so that the first step does
-        not solve again; the results are the same bit for bit."""
+        not solve again; the results are the same bit for bit.  ``t_cross``: stop after the
+        step that ends at or after it too (a record time to interpolate, which is not landed
+        on); :attr:`crossed` then says so, with that step's start in :attr:`x_old` (a work
+        array, overwritten by the next call) at :attr:`t_old`."""
+        self.crossed = False
         v_prev, dt_prev, dv_prev, streak, v_prev2, dt_prev2, *older = integrator.loop_state()
         ab3 = bool(older)
         v_prev3, dt_prev3, d3_recent = older if ab3 else (None, None, None)
@@ -161,13 +169,14 @@ class CompiledLoop:
         hist = (vp, dvp, -1.0 if dt_prev is None else float(dt_prev), have_dv, int(streak),
                 vp2, -1.0 if dt_prev2 is None else float(dt_prev2), self.limit_counts,
                 vp3, -1.0 if dt_prev3 is None else float(dt_prev3), recent, count)
-        (t_new, steps, h, status, dt_new, have_dv, streak, evals,
-         lands, dt_new2, dt_new3) = self._kernels.advance_ab2(x, float(t), float(t_event), float(t_stop), int(max_steps),
+        (t_new, steps, h, status, dt_new, have_dv, streak, evals, lands, dt_new2, dt_new3, crossed,
+         t_old) = self._kernels.advance_ab2(x, float(t), float(t_event), float(t_cross), float(t_stop), int(max_steps),
                                                      self.rule, self._guard, hist, self.membrane, self.stokes,
                                                      self.second, self.mat, self.warm, self.work,
                                                      self._first(v_first))
         if self.second is not None:
             self._store_warm_start()
+        self.crossed, self.t_old = bool(crossed) and steps > 0, float(t_old)
         if steps > 0 or v_prev is not None:
             older = {}
             if dt_new3 > 0.0:      # AB3's controller only

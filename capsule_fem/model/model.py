@@ -178,6 +178,21 @@ class Model:
         self.restore_solver_state(saved)
         return f, u
 
+    def interpolated_observe(self, nodes, t: float = 0.0):
+        """(f_m / Ca, u) at nodes that are not a state of the trajectory (an interpolated
+        diagnostics record), without a Stokes solve: f_m from the membrane at these nodes, u
+        from the solver's kept solutions extrapolated to t (StokesSolver.extrapolated_velocity;
+        None at lambda = 1, where the particle stress does not need it).  Where the solver
+        keeps none at lambda != 1, the solve of :meth:`observe` instead.  The solver's warm
+        start is left as it was."""
+        if self.viscosity_ratio != 1.0:
+            u = self.solver.extrapolated_velocity(nodes, t)
+            if u is None:
+                return self.observe(nodes, t)
+        else:
+            u = None
+        return self.membrane.force_density(nodes) / self.capillary_number, u
+
     def observed_state_velocity(self, state, t: float = 0.0):
         """(d(state)/dt, undo) from the :meth:`observe` of exactly this state at t, or None
         when there is none (or for a drop): the velocity an observer already paid for, bitwise

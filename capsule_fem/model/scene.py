@@ -38,6 +38,10 @@ paper and converged 1e-5: third order reaches those accuracies at looser toleran
 errors there are 0.27-0.47x and 0.08-0.22x the fixed rule's on the same cases; at level 3,
 1e-5 gives the results of 1e-6; section 14).
 
+Every preset also sets ``output.interpolate_diagnostics = true`` (records from the steps'
+dense output instead of steps landed on them; 16.5 % fewer steps on the paper's heaviest case,
+section 15), except in a scene whose own ``time.tolerance`` is 0.
+
 Before 0.2 the presets were fixed rules (draft: dt_factor 0.05, paper and converged: 0.02);
 ``time.tolerance = 0`` with ``time.dt_factor`` given restores a fixed rule under any preset.
 The paper's example scenes (examples/paper/) name no preset and keep its fixed rule.
@@ -94,10 +98,17 @@ SCHEMES = ("ab2", "ab3", "rk2")
 # chosen from the measured speed-accuracy map (docs/reports/performance.md, section 5) and
 # the error-control measurements (section 7: with "paper"'s tolerance 1e-6 the total errors
 # of the speed-accuracy cases are those of the fixed rule dt_factor 0.02 to 3 digits)
+# the error-controlled presets also take the diagnostics records from the steps that pass
+# them (output.interpolate_diagnostics) instead of landing steps on them: on the paper's
+# heaviest case landing took 94,234 steps against 78,665 (docs/reports/performance.md section
+# 15); a scene that sets time.tolerance = 0 keeps the landing
 ACCURACY_PRESETS = {
-    "draft": {"capsule": {"mesh_level": 2}, "time": {"tolerance": 1e-5}},
-    "paper": {"capsule": {"mesh_level": 2}, "time": {"tolerance": 1e-6}},
-    "converged": {"capsule": {"mesh_level": 3}, "time": {"tolerance": 1e-6}},
+    "draft": {"capsule": {"mesh_level": 2}, "time": {"tolerance": 1e-5},
+              "output": {"interpolate_diagnostics": True}},
+    "paper": {"capsule": {"mesh_level": 2}, "time": {"tolerance": 1e-6},
+              "output": {"interpolate_diagnostics": True}},
+    "converged": {"capsule": {"mesh_level": 3}, "time": {"tolerance": 1e-6},
+                  "output": {"interpolate_diagnostics": True}},
 }
 # what a preset sets instead for a scene of another time-stepping scheme, {scheme: {preset:
 # {section: {key: value}}}} over ACCURACY_PRESETS (preset_defaults).  AB3's error per unit
@@ -571,6 +582,17 @@ class OutputSection(_Section):
         description="Wall-clock seconds between two progress lines when the output is not a "
                     "terminal.",
         json_schema_extra={"allowed": "a finite number > 0"})
+    interpolate_diagnostics: bool = Field(
+        False,
+        description="Under a tolerance (time.tolerance > 0), take each diagnostics record from "
+                    "the time step that passes its time (the Adams-Bashforth polynomial of that "
+                    "step at the record's time; at viscosity_ratio != 1 the velocity from the "
+                    "extrapolated double-layer density), instead of landing a step on it: the "
+                    "steps then do not depend on output.diagnostics_every. VTK frames, "
+                    "checkpoints, time.t_end and the first step of a run are still landed on.",
+        json_schema_extra={"allowed": "true | false (true needs time.tolerance > 0)"})
+    # left out of the dump at its default, so scenes that do not use it resolve as before
+    LEFT_OUT_AT_DEFAULT = ("interpolate_diagnostics",)
 
     @field_validator("diagnostics_every", "average_window", "log_every_s")
     @classmethod
@@ -671,6 +693,14 @@ def _check_record_counts(scene: "Scene", source: str) -> None:
             raise SceneError(f"{source}: output.{key}: {every:g} gives {t_end / every:.3g} outputs over "
                              f"time.t_end = {t_end:g}; allowed: at most {_e(most)} per run, i.e. "
                              f"output.{key} >= {t_end / most:.3g}")
+
+
+def _check_interpolation(scene: "Scene", source: str) -> None:
+    """output.interpolate_diagnostics needs the error controller's history (a tolerance)."""
+    if scene.output.interpolate_diagnostics and not scene.time.tolerance > 0:
+        raise SceneError(f"{source}: output.interpolate_diagnostics: true needs time.tolerance > 0 "
+                         "(the fixed rule lands a step on every record); allowed: false, or set "
+                         "time.tolerance")
 
 
 def _check_rest_analytic(scene: "Scene", source: str) -> None:
@@ -785,27 +815,43 @@ def _apply_preset(data: dict, source: str) -> tuple[dict, str | None]:
     out = {k: v for k, v in data.items() if k != ACCURACY_KEY}
     time = out.get("time")
     scheme = time.get("scheme", "ab2") if isinstance(time, dict) else "ab2"
+    given = out.get("output", {})
     for sec, keys in preset_defaults(name, scheme if isinstance(scheme, str) else "ab2").items():
         table = out.get(sec, {})
         if isinstance(table, dict):  # a non-table is reported by the validation below
             out[sec] = {**keys, **table}
+    # the interpolated records need a tolerance: a scene that turns it off keeps the landing
+    time, output = out.get("time"), out.get("output")
+    if (isinstance(time, dict) and isinstance(output, dict) and isinstance(given, dict)
+            and "interpolate_diagnostics" not in given and not _positive_tolerance(time)):
+        out["output"] = {k: v for k, v in output.items() if k != "interpolate_diagnostics"}
     return out, name
 
 
-def parse_scene(data: dict, source: str = "scene", base_dir: str | Path = ".") -> Scene:
+def parse_scene(data: dict, source: str = "scene", base_dir: str | Path = ".",
+                resolved: bool = False) -> Scene:
     """Validate a raw dict (as read from TOML) into a :class:`Scene`.
 
     A top-level ``accuracy`` key selects a preset of defaults (``ACCURACY_PRESETS``);
-    keys given in ``data`` override it."""
+    keys given in ``data`` override it.  ``resolved``: ``data`` is a resolved scene
+    (:func:`scene_to_toml`), in which every value the preset led to is written out and a key
+    that is absent holds its default: the preset's name is kept but its defaults are not
+    applied again (so the scene does not change when the preset table does)."""
     if not isinstance(data, dict):
         raise SceneError(f"{source}: a scene must be a table of sections")
-    data, preset = _apply_preset(data, source)
+    if resolved and ACCURACY_KEY in data:
+        name = data[ACCURACY_KEY]
+        _apply_preset({ACCURACY_KEY: name}, source)       # the name must still be a preset
+        data, preset = {k: v for k, v in data.items() if k != ACCURACY_KEY}, name
+    else:
+        data, preset = _apply_preset(data, source)
     try:
         scene = Scene.model_validate(data, context={"base_dir": str(base_dir)})
     except ValidationError as exc:
         raise SceneError(_format_errors(exc, source)) from None
     _check_record_counts(scene, source)
     _check_rest_analytic(scene, source)
+    _check_interpolation(scene, source)
     scene._accuracy = preset
     return scene
 
@@ -854,13 +900,16 @@ def scene_to_toml(scene: Scene) -> str:
 
 
 def scene_from_toml(text: str, source: str = "scene") -> Scene:
+    """The scene of a resolved TOML text (:func:`scene_to_toml`: ``DIR/scene.toml``, a
+    checkpoint's scene): an ``accuracy`` key there names the preset the values came from and
+    sets no defaults (``parse_scene(..., resolved=True)``)."""
     try:
         data = tomllib.loads(text)
     except ValueError as exc:  # TOMLDecodeError, or an integer of more than 4300 digits
         raise SceneError(f"{source}: not valid TOML ({exc})") from None
     except RecursionError:
         raise SceneError(f"{source}: not valid TOML here ({TOO_DEEP})") from None
-    return parse_scene(data, source=source)
+    return parse_scene(data, source=source, resolved=True)
 
 
 # keys that may differ between a checkpoint's scene and the scene given to --resume

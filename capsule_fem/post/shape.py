@@ -221,13 +221,19 @@ def shape_measures(points, triangles) -> dict:
     """The shape columns of a diagnostics record from one gyration tensor:
     ``theta_deg``, ``phi_deg`` (:func:`orientation_angles`), ``taylor_deformation`` (the 3-D
     measure of :func:`taylor_deformation`) and ``inclination_deg``
-    (:func:`inclination_angle`, projection), each bitwise what that function returns (they
-    would compute the same tensor three times)."""
-    g = gyration_tensor(points, triangles)
-    w, v = _principal(g)
-    theta, phi = _angles_or_nan(_axis_of(w, v, "long", DEGENERATE_TOL))
-    return {"theta_deg": theta, "phi_deg": phi, "taylor_deformation": _deformation_3d(_semi_axes(w)),
-            "inclination_deg": _ellipse_of(g, "xy", "projection")[2]}
+    (:func:`inclination_angle`, projection), each bitwise what that function returns, in one
+    compiled call (the same arithmetic; the functions would compute the tensor three times
+    and cost ~10x more in numpy calls)."""
+    x, t = _xt(points, triangles)
+    out = np.empty(4)
+    _pk.shape_columns(x, t, DEGENERATE_TOL, IN_PLANE_TOL, out)
+    return {"theta_deg": float(out[0]), "phi_deg": float(out[1]),
+            "taylor_deformation": float(out[2]), "inclination_deg": float(out[3])}
+
+
+def _xt(points, triangles):
+    return (np.ascontiguousarray(points, dtype=np.float64),
+            np.ascontiguousarray(triangles, dtype=np.int64))
 
 
 # ----------------------------------------------------------------------------

@@ -2,7 +2,9 @@
 
 Time stepping lands exactly on the next event time (:func:`capsule_fem.stepping.timestep.
 land_on_event`), so records sit on the grid and a resumed run takes exactly the steps of
-an uninterrupted one.
+an uninterrupted one.  With ``output.interpolate_diagnostics`` the diagnostics records are
+passed instead and taken from the passing step's dense output, still at ``k * every``
+(capsule_fem.run.loop.Segment._fire_crossed).
 """
 from __future__ import annotations
 

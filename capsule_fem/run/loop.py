@@ -120,6 +120,10 @@ class Segment:
         # the compiled inner loop, or None for the Python one (capsule_fem.model.fast_step)
         self.compiled = CompiledLoop.build(sc, model, self.guards, self.loop)
         self._chunk = 16      # steps per compiled call when no event comes first (adapted)
+        # output.interpolate_diagnostics: records from the steps' dense output (needs the
+        # error controller's history; the scene allows it only under a tolerance)
+        self.interpolate = bool(sc.output.interpolate_diagnostics) and self.tolerance > 0
+        self._crossed = None  # (state, t) at the start of the last step, when it passed a record
         self._start_state()
         self._open_outputs()
 
@@ -212,6 +216,34 @@ class Segment:
     def _mirror(self) -> None:
         self.run.t, self.run.step, self.run.dt = self.t, self.step, self.dt
 
+    # ------------------------------------------------- events and interpolated records
+    def _event_times(self) -> tuple[float, float]:
+        """(the time the next steps land on, the next record time they may pass): without
+        interpolation the diagnostics are landed on like every observer (and the second is
+        inf); with it, they are passed (a step with no polynomial, Heun's first, stops on a
+        record it would pass: :meth:`_step`)."""
+        t_end = self.scene.time.t_end
+        if not self.interpolate:
+            return min([ob.schedule.next_time for ob in self.observers] + [t_end]), math.inf
+        t_land = min([ob.schedule.next_time for ob in self.observers[1:]] + [t_end])
+        return t_land, self.observers[0].schedule.next_time
+
+    def _fire_crossed(self, lands: bool) -> None:
+        """The records whose times the last step passed, from its dense output; one at the
+        step's end too when the step did not land there (it ended on it by chance)."""
+        if self._crossed is None:
+            return
+        (x_old, t_old), self._crossed = self._crossed, None
+        diag = self.observers[0]
+        sched = diag.schedule
+        close = EVENT_TOL * sched.every
+        while sched.due(self.t) and not (lands and sched.next_time >= self.t - close):
+            t_r = sched.next_time
+            state = self.integ.dense_state(x_old, t_r - t_old)
+            if state is None:      # cannot happen: the loop lands where there is no polynomial
+                raise RuntimeError(f"no dense output for the record at t = {t_r:g}")
+            diag.fire_interpolated(self, t_r, state)
+
     # ------------------------------------------------------------------- loop
     def _step(self) -> bool:
         """One time step, landing on the next event; True if it landed on one."""
@@ -220,7 +252,7 @@ class Segment:
         l_min = model.shortest_edge(state)
         dt_ad, limit = time_step(l_min, model.capillary_number, sc.time.dt_factor,
                                  model.bending_modulus, sc.time.bending_dt_factor, sc.time.max_dt)
-        t_ev = min([ob.schedule.next_time for ob in self.observers] + [sc.time.t_end])
+        t_ev, t_cross = self._event_times()
         # what the step changes, kept for last_good.npz (the event indices it does not change)
         history, solver_w = self.integ.history(), model.solver_state()
         if self.tolerance > 0.0:
@@ -232,6 +264,11 @@ class Segment:
             h, lands = land_in_equal_steps(t, dt_ad, t_ev)
         else:
             h, lands = land_on_event(t, dt_ad, t_ev)
+        close = EVENT_TOL * self.observers[0].schedule.every
+        if t + h >= t_cross - close and not self.integ.can_interpolate:
+            # no polynomial to interpolate with (Heun's step): end on the record instead, and
+            # only this step is shorter (the steps do not depend on the record times)
+            h, lands, t_ev = t_cross - t, True, t_cross
         try:
             new = self.integ.step(model.state_velocity, state, t, h)
             t_new = t_ev if lands else t + h
@@ -244,20 +281,26 @@ class Segment:
         self.step += 1
         self.dt = h
         self._mirror()
+        if t_new >= t_cross - close:
+            self._crossed = (state, t)
         return lands
 
     def _advance(self, t_stop: float) -> bool:
         """Compiled steps up to the next event (or ``t_stop``, or about COMPILED_CHUNK_S of
         wall time); True if the last one landed on the event.  A step a guard would fail is
         repeated by :meth:`_step`, which raises as the Python loop does."""
-        t_ev = min([ob.schedule.next_time for ob in self.observers] + [self.scene.time.t_end])
+        if self.interpolate and not self.integ.can_interpolate:
+            return self._step()     # Heun's step, which may stop on a record: as _step takes it
+        t_ev, t_cross = self._event_times()
         w0 = time.perf_counter()
         # the diagnostics just solved for this state: the first step takes that velocity
         # instead of solving again (one solve fewer per record, same bits)
         observed = self.model.observed_state_velocity(self.state, self.t)
         v_first, undo = observed if observed is not None else (None, None)
+        close = EVENT_TOL * self.observers[0].schedule.every
         state, t, steps, h, lands, guard = self.compiled.advance(self.state, self.t, t_ev, t_stop,
-                                                                 self._chunk, self.integ, v_first)
+                                                                 self._chunk, self.integ, v_first,
+                                                                 t_cross=t_cross - close)
         if guard and steps == 0 and undo is not None:
             undo()      # the Python step repeats this one from the observation, as without it
         for name, count in self.compiled.limits_taken().items():
@@ -265,6 +308,8 @@ class Segment:
         if steps:
             self.state, self.t, self.step, self.dt = state, t, self.step + steps, h
             self._mirror()
+            if self.compiled.crossed:      # the last step passed a record: its start
+                self._crossed = (self.compiled.x_old.copy(), self.compiled.t_old)
             per_step = (time.perf_counter() - w0) / steps
             self._chunk = max(1, min(100_000, int(COMPILED_CHUNK_S / max(per_step, 1e-7))))
         if guard:
@@ -301,9 +346,12 @@ class Segment:
             progress.start(self.step)
             tol_end = EVENT_TOL * max(t_end, 1.0)
             while self.t < t_end - tol_end:
-                if (self._advance(t_end - tol_end) if self.compiled is not None else self._step()):
+                lands = self._advance(t_end - tol_end) if self.compiled is not None else self._step()
+                if lands or self._crossed is not None:
                     try:
-                        self.fire(self.t)
+                        self._fire_crossed(lands)
+                        if lands:
+                            self.fire(self.t)
                     except InstabilityError:
                         if self.last_good is not None:
                             self.checkpoint(LAST_GOOD, self.last_good)

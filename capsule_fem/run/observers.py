@@ -39,14 +39,16 @@ class Observer:
         raise NotImplementedError
 
 
-def diagnostics_record(model, scene, state, t: float, V0: float) -> dict:
+def diagnostics_record(model, scene, state, t: float, V0: float, interpolated: bool = False) -> dict:
     """One row of diagnostics.h5 at ``state`` (see capsule_fem.rundir.diagnostics for the
-    datasets); ``_energy_total`` is for the energy guard and is not stored."""
+    datasets); ``_energy_total`` is for the energy guard and is not stored.  ``interpolated``:
+    ``state`` is a step's dense output, not a state of the trajectory, and the velocity comes
+    from Model.interpolated_observe (no solve)."""
     from capsule_fem.post.shape import particle_stress, shape_measures
 
     tri = model.triangles
     nodes = model.nodes(state)
-    f, u = model.observe(nodes, t)
+    f, u = model.interpolated_observe(nodes, t) if interpolated else model.observe(nodes, t)
     shape = shape_measures(nodes, tri)   # one gyration tensor for the four shape columns
     e = model.membrane.energy(nodes)
     e_shear = e.get("tension", e["shear"]) if model.is_drop else e["shear"]
@@ -96,12 +98,24 @@ class Diagnostics(Observer):
         self.on_record = on_record
 
     def fire(self, segment, t: float) -> None:
-        rec = diagnostics_record(segment.model, segment.scene, segment.state, t, segment.V0)
+        self._record(segment, diagnostics_record(segment.model, segment.scene, segment.state, t,
+                                                 segment.V0), t, t)
+
+    def fire_interpolated(self, segment, t: float, state) -> None:
+        """The record at time ``t`` inside the step that just ended at ``segment.t``, from that
+        step's dense output ``state`` (output.interpolate_diagnostics); the last good state
+        stays the trajectory's (the step's end)."""
+        if segment.model.is_drop:      # markers back onto the interpolated surface
+            state = segment.model.project_markers(np.array(state))
+        rec = diagnostics_record(segment.model, segment.scene, state, t, segment.V0, interpolated=True)
+        self._record(segment, rec, t, segment.t)
+
+    def _record(self, segment, rec: dict, t: float, t_good: float) -> None:
         segment.guards.check_energy(rec.pop("_energy_total"), t)
         check_record_finite(rec, t)   # no NaN ever reaches diagnostics.h5
         self.file.append(rec)
         self.schedule.advance_past(t)
-        segment.remember_good(t)
+        segment.remember_good(t_good)
         if self.on_record is not None:
             self.on_record(segment.run, rec)
 

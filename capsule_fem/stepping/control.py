@@ -51,7 +51,10 @@ multiple of the step and steps do not jump at the event.  A landed step is never
 than the proposal (growth stays <= 2); at the first step of an output interval of n steps
 it can be shorter by the factor (n - 1) / n, so in the worst case (a shrink-limited proposal
 there) a ratio can fall to (n - 1) / (2 n) of the previous step; tests/test_error_control.py
-checks [1/2, 2] on one capsule run (the benchmark runs were not checked).
+checks [1/2, 2] on one capsule run (the benchmark runs were not checked).  With
+``output.interpolate_diagnostics`` the diagnostics are not among these events: a record is
+taken from the dense output of the step that passes it (``Integrator.dense_state``), so the
+steps do not depend on the record interval.
 
 The controller's state is the integrator's history (v_{n-1}, v_{n-2}, h1, h2), which the
 checkpoint holds; a resumed run is bit-identical to an uninterrupted one.

@@ -74,6 +74,14 @@ class Integrator:
     def reset(self) -> None:
         """Forget the history (the next AB2 step starts like the first)."""
 
+    #: whether the next step leaves a polynomial for :meth:`dense_state` (only the
+    #: Adams-Bashforth schemes under error control do)
+    can_interpolate = False
+
+    def dense_state(self, x_old, s: float):
+        """The state at time s into the step just taken from ``x_old``, or None."""
+        return None
+
 
 class RK2(Integrator):
     """Heun's method (explicit trapezoidal rule), second order, two evaluations."""
@@ -205,6 +213,24 @@ class AB2(Integrator):
                 f"steps, max|v_n - v_(n-1)| = {ratio:.3g} max|v_n|): the explicit step is past its "
                 "stability limit", t, None,
                 "(reduce time.dt_factor, or time.bending_dt_factor where the bending cap sets dt)")
+
+    # ------------------------------------------------ dense output (interpolated records)
+    def dense_state(self, x_old, s: float):
+        """The state at t_old + s inside the step just taken from ``x_old`` at t_old: that
+        step's formula with step s (the integral of its velocity polynomial from t_old), from
+        the history the step left (v_prev = v_n, v_prev2 = v_{n-1}, h1 = dt_prev2); None after
+        a Heun step, which keeps no polynomial (the loop lands on records there).  Needs the
+        error controller's history; s = dt_prev gives the step's own state, bit for bit."""
+        if self.v_prev2 is None or self.dt_prev2 is None:
+            return None
+        b0, b1 = ab2_coefficients(s, self.dt_prev2)
+        return _dense(x_old, (self.v_prev, self.v_prev2), s, (b0, b1), _sk.ab2_advance)
+
+    @property
+    def can_interpolate(self) -> bool:
+        """Whether the next step will leave a polynomial for :meth:`dense_state` (it is not
+        Heun's, and the error controller keeps the older history)."""
+        return self.error_control and self.v_prev is not None
 
     # ------------------------------------------------ compiled loops (model.fast_step)
     def loop_state(self) -> tuple:
@@ -365,6 +391,18 @@ class AB3(AB2):
         dv = v - vp
         return x + ((c0 * v + c1 * vp) + c2 * vp2), dv, np.abs(dv).max(), np.abs(v).max()
 
+    def dense_state(self, x_old, s: float):
+        """:meth:`AB2.dense_state` for AB3: after an AB3 step (v_prev3 known) its parabola,
+        integrated with the weights of a step s (:func:`ab3_coefficients`); after its second
+        step, an AB2 step, the line (AB2's)."""
+        if not self.error_control:
+            return None          # v_prev3 is not kept: the step's parabola is gone
+        if self.v_prev3 is None or self.dt_prev3 is None:
+            return super().dense_state(x_old, s)
+        c0, c1, c2 = ab3_coefficients(s, self.dt_prev2, self.dt_prev3)
+        return _dense(x_old, (self.v_prev, self.v_prev2, self.v_prev3), None, (c0, c1, c2),
+                      _sk.ab3_advance)
+
     def loop_state(self) -> tuple:
         """AB2.loop_state's tuple with (v_prev3, dt_prev3) appended (None without error control
         or before they are known), then the controller's recent |d3| (:attr:`d3_recent`)."""
@@ -415,6 +453,23 @@ class AB3(AB2):
         self._set_recent(())
         self._d3_pending = None
 
+
+
+def _dense(x_old, velocities, s, weights, kernel):
+    """x_old + the step formula of ``kernel`` (ab2_advance with s, b0, b1; ab3_advance with c0,
+    c1, c2), the compiled pass the step itself made (bitwise the state a step s would reach)."""
+    arrays = (x_old,) + tuple(velocities)
+    x = np.ascontiguousarray(x_old, dtype=np.float64)
+    if not all(a.dtype == np.float64 and a.shape == x.shape and a.flags.c_contiguous
+               for a in arrays[1:]):
+        raise ValueError("dense_state needs the history as float64 arrays of the state's shape")
+    out, dv = np.empty_like(x), np.empty_like(x)
+    flat = tuple(a.reshape(-1) for a in (x,) + arrays[1:])
+    if s is None:
+        kernel(*flat, *(float(c) for c in weights), out.reshape(-1), dv.reshape(-1))
+    else:
+        kernel(*flat, float(s), *(float(c) for c in weights), out.reshape(-1), dv.reshape(-1))
+    return out
 
 
 def make_integrator(scheme: str, error_control: bool = False) -> Integrator:

@@ -473,6 +473,25 @@ class StokesSolver:
         self._w_prev = np.vstack([w[None, :], self._w_prev[keep:2 + keep]])
         self._t_prev = np.concatenate([[t], self._t_prev[keep:2 + keep]])
 
+    def extrapolated_velocity(self, points, t: float = 0.0):
+        """The velocity (N, 3) at time t of the nodes ``points`` from the kept solutions of the
+        last calls, without a solve: their polynomial in time (the warm start of
+        :meth:`_initial_guess`) evaluated at t and undeflated at these nodes, as
+        :meth:`velocity` undeflates its solution.  None at lambda = 1 (no density is solved
+        for) or with no kept solution.  Its error is the warm start's, O(dt^3) along a
+        trajectory; the warm start itself is left as it was.  None also for a subclass (another
+        formulation, whose kept solutions are not this density)."""
+        if (type(self) is not StokesSolver or self.viscosity_ratio == 1.0 or self._w_prev is None
+                or self._t_prev is None):
+            return None      # (another formulation keeps other solutions)
+        x = self._geometry(points)
+        n = self.n_points
+        w = np.asarray(self._initial_guess(np.zeros(3 * n), t), dtype=np.float64)
+        bk.rigid_modes(x, self._w, self._V)
+        u = np.empty(3 * n)
+        bk.remove_rigid_part(np.ascontiguousarray(w), self._V, self._w, self.kappa / (1.0 + self.kappa), u)
+        return u.reshape(n, 3)
+
     def _solve_second_kind(self, x, rhs, t: float = 0.0):
         """Solve u - kappa D[u] = rhs with normal-mode and rigid-mode Wielandt deflation (t:
         the time of the call, for the warm start)."""
