@@ -202,3 +202,20 @@ def test_a_drop_interpolates_its_records_and_markers(tmp_path, monkeypatch):
     assert np.array_equal(d[False]["t"], d[True]["t"])
     tol = SMALL["time"]["tolerance"]
     assert np.abs(d[False]["markers"] - d[True]["markers"]).max() <= 2 * tol * over["time__t_end"]
+
+
+def test_a_guard_stops_both_loops_alike_when_interpolating(tmp_path, monkeypatch):
+    # as tests/test_compiled_step.py for landed records: the same error at the same time, and
+    # a last_good.npz at the same state of the trajectory (a step's end, not a record's state)
+    from capsule_fem.stepping.guards import InstabilityError
+    sc = _scene(time__max_volume_change=2e-4, time__volume_correction=False, time__t_end=5.0)
+    errors = {}
+    for loop in ("compiled", "python"):
+        with pytest.raises(InstabilityError) as ei:
+            _run(sc, tmp_path / loop, loop, monkeypatch)
+        errors[loop] = str(ei.value)
+    assert errors["compiled"] == errors["python"] and "volume changed" in errors["python"]
+    a = load_checkpoint(tmp_path / "compiled" / "last_good.npz")
+    b = load_checkpoint(tmp_path / "python" / "last_good.npz")
+    assert np.array_equal(a["state"], b["state"]) and (a["t"], a["step"]) == (b["t"], b["step"])
+    _diagnostics_equal(tmp_path / "compiled", tmp_path / "python")
