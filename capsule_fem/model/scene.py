@@ -589,7 +589,7 @@ class OutputSection(_Section):
                     "step at the record's time; at viscosity_ratio != 1 the velocity from the "
                     "extrapolated double-layer density), instead of landing a step on it: the "
                     "steps then do not depend on output.diagnostics_every. VTK frames, "
-                    "checkpoints, time.t_end and the first step of a run are still landed on.",
+                    "checkpoints and time.t_end are still landed on (and a run's first step ends on a record it would pass).",
         json_schema_extra={"allowed": "true | false (true needs time.tolerance > 0)"})
     # left out of the dump at its default, so scenes that do not use it resolve as before
     LEFT_OUT_AT_DEFAULT = ("interpolate_diagnostics",)
