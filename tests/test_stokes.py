@@ -467,6 +467,36 @@ def test_pair_weights_give_the_stresslet_sum():
     assert np.all(np.diag(G) == 0.0)
 
 
+def test_single_layer_fills_the_pair_weights_it_shares_its_pairs_with():
+    # single_layer_weights = single_layer + stresslet_weights from one pair loop: the same
+    # expressions per pair, vectorised in another loop (fastmath), so round-off (1e-13 of the
+    # largest value; the unfused kernels' own reordering test above uses the same bound).
+    m = spheroid(2.0, 2)
+    rng = np.random.default_rng(10)
+    x = m.points + 0.01 * rng.normal(size=m.points.shape)
+    f = rng.normal(size=x.shape)
+    s = StokesSolver(m, 5.0)
+    x = s._geometry(x)
+    surf = (x, s.triangles, s._w, s._a)
+    load, rule, near, skip = s._single_layer_groups
+    alone, fused = np.empty_like(x), np.empty_like(x)
+    G_alone, G_fused = np.empty((2, len(x), len(x)))
+    bk.single_layer(surf, f, load, rule, near, skip, alone)
+    bk.stresslet_weights(x, s._a, G_alone)
+    bk.single_layer_weights(surf, f, load, rule, near, skip, fused, G_fused)
+    assert np.abs(fused - alone).max() < 1e-13 * np.abs(alone).max()
+    assert np.abs(G_fused - G_alone).max() < 1e-13 * np.abs(G_alone).max()
+    assert np.all(np.diag(G_fused) == 0.0)
+    # the solve that reads the filled weights = the one whose GMRES fills them (the same
+    # operator to round-off, GMRES tol 1e-12)
+    assert s._fills_weights()
+    u_fused = StokesSolver(m, 5.0, tol=1e-12).velocity(x, f)
+    s_fill = StokesSolver(m, 5.0, tol=1e-12)
+    s_fill._fills_weights = lambda: False
+    u_fill = s_fill.velocity(x, f)
+    assert np.abs(u_fused - u_fill).max() < 1e-10 * np.abs(u_fill).max()
+
+
 def test_rigid_modes_are_orthonormal():
     m = spheroid(3.0, 2)
     w, _ = weights(m)

@@ -28,7 +28,7 @@ _DEPENDENCIES = tuple(os.path.join(_PACKAGE, *p.split("/")) for p in (
     "model/_step_kernels.py", "model/_kernels.py", "membrane/_kernels.py", "membrane/_serial_kernels.py",
     "stokes/_kernels.py", "stokes/flows.py", "stepping/_kernels.py", "mesh/primitives.py"))
 _LOOP_FUNCTIONS = ("state_velocity", "_unit_normals", "advance_ab2", "_warm_guess", "_warm_remember",
-                   "_assemble", "_second_kind_velocity")
+                   "_assemble", "_second_kind_velocity", "_rhs_single_layer")
 
 
 def _dependency_stamp():
@@ -136,6 +136,9 @@ from capsule_fem.stokes.compiled import (
 from capsule_fem.stokes.compiled import (
     stresslet_matrix as _stresslet_matrix,
 )
+from capsule_fem.stokes.compiled import (
+    single_layer_weights as _single_layer_weights,
+)
 
 # advance_ab2 status codes
 LANDED, MAX_STEPS, GUARD = 0, 1, 2
@@ -201,6 +204,20 @@ def _assemble(x, a, mat):
 
 
 @njit(cache=True, error_model="numpy")
+def _rhs_single_layer(surf, f, load, rule, near, skip, s, mat):
+    """The right-hand side's single layer into s, as StokesSolver.velocity computes it: with
+    the pair weights (mat (N, N)) filled in the same pair loop (returns True), else alone."""
+    if mat is None:
+        _single_layer(surf, f, load, rule, near, skip, s)
+        return False
+    if mat.shape[0] == surf[0].shape[0]:
+        _single_layer_weights(surf, f, load, rule, near, skip, s, mat)
+        return True
+    _single_layer(surf, f, load, rule, near, skip, s)
+    return False
+
+
+@njit(cache=True, error_model="numpy")
 def _second_kind_velocity(x, t, f, s, uinf, rhs, second, mat, warm):
     """StokesSolver.velocity at lambda != 1 (direct formulation, dense backend) into s (the
     velocity, (N, 3)); returns the GMRES Arnoldi steps.  second: compiled_second_kind()
@@ -213,7 +230,7 @@ def _second_kind_velocity(x, t, f, s, uinf, rhs, second, mat, warm):
     _nodal_geometry(x, tri, w, a)            # StokesSolver._geometry
     _apply_gradient(L, x, uinf)              # flow.velocity(x, t)
     load, rule, near, skip = groups
-    _single_layer((x, tri, w, a), f, load, rule, near, skip, s)
+    filled = _rhs_single_layer((x, tri, w, a), f, load, rule, near, skip, s, mat)
     for i in range(n):                       # rhs = c_inf u_inf + s / c_s
         for k in range(3):
             rhs[i, k] = c_inf * uinf[i, k] + s[i, k] / c_s
@@ -223,7 +240,7 @@ def _second_kind_velocity(x, t, f, s, uinf, rhs, second, mat, warm):
     _assemble(x, a, mat)
     b = rhs.reshape(n3)
     _warm_guess(b, t, W, T, counts[0], order, guess)
-    its = _gmres_deflated(op, mat, b, guess, tol, restart, max_iterations, sol)
+    its = _gmres_deflated(op, mat, b, guess, tol, restart, max_iterations, sol, filled)
     counts[0] = _warm_remember(sol, t, W, T, counts[0], order)
     _remove_rigid_part(sol, V, w, c_und, s.reshape(n3))
     return its

@@ -6,7 +6,8 @@ Python loop (capsule_fem.run.loop.Segment._step) does it: the time-step rule
 (``time_step``: dt_factor Ca l_min, the bending cap, max_dt) from the shortest edge, landing
 on the event time (``land_on_event``), the membrane loads / Ca (the fused membrane kernel),
 the Stokes velocity (at lambda = 1 the fused single-layer kernel; at lambda != 1 the same
-single layer as right-hand side, then the deflated second-kind solve by the compiled GMRES
+single layer as right-hand side (filling the double layer's pair weights on the way), then
+the deflated second-kind solve by the compiled GMRES
 with the solver's warm start, extrapolated in time as StokesSolver._initial_guess does, held
 in the loop and handed back), the volume-flux removal
 when on, the AB2 update with its variable-step coefficients (Heun's first step when there is

@@ -376,8 +376,15 @@ def stokeslet_self_correction(x, tris, rule, f, nu, c, out):
         out[i, 0] += s0; out[i, 1] += s1; out[i, 2] += s2
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, parallel=True, fastmath=True)
 def near_points(x, tris, f, nu, near):
+    """:func:`_near_points` as a kernel of its own (the FMM path and the tests call it; the
+    fused single layers inline the loop into their own parallel region)."""
+    _near_points(x, tris, f, nu, near)
+
+
+@njit(cache=True, inline="always", fastmath=True)
+def _near_points(x, tris, f, nu, near):
     """Quadrature points of every (triangle, starting corner) pair for the near correction,
     written to near.points and near.area3 (:class:`NearRule`):
     the conical-product Gauss rule on the Duffy map from corner c, x = x_j0 + u (x_j1 - x_j0)
@@ -385,7 +392,8 @@ def near_points(x, tris, f, nu, near):
     mu nq + mv of P (3 M nq^2, 9) holds the point (columns 0-2), w_p f(x_p) (3-5) and
     w_p nu(x_p) (6-8), w_p the rule's weight times the Jacobian and f, nu the P1
     interpolants; area3[t] = A_t / 3.  These do not depend on the target, so they are made once
-    per call instead of once per (target, triangle).  Serial: O(M)."""
+    per call instead of once per (target, triangle).  O(M), parallel over triangles (each
+    writes only its own rows, so the values do not depend on the thread count)."""
     nptr, near_tc, near_slot, nnptr, nnode, ring1, wsub, area3, P, gu, gw = near   # NearRule
     nq = gu.shape[0]
     nq2 = nq * nq
@@ -399,7 +407,7 @@ def near_points(x, tris, f, nu, near):
         for mv in range(nq):
             k = mu * nq + mv
             B1[k] = gu[mu] * (1.0 - gu[mv]); B2[k] = gu[mu] * gu[mv]; W[k] = gw[mu] * gw[mv] * gu[mu]
-    for t in range(tris.shape[0]):
+    for t in prange(tris.shape[0]):
         for c in range(3):
             j0 = tris[t, c]; j1 = tris[t, (c + 1) % 3]; j2 = tris[t, (c + 2) % 3]
             x00 = x[j0, 0]; x01 = x[j0, 1]; x02 = x[j0, 2]
@@ -535,23 +543,92 @@ def normal_load(f, nu, c):
 
 
 @njit(cache=True, inline="always", fastmath=True)
+def _point_term(X, WF, WN, j, xi0, xi1, xi2, ci):
+    """One pair of :func:`_point_sum`: G(r) . (wf_j - ci wn_j) with r = x_j - x_i, and r, 1/|r|
+    (0 for a coincident pair, branch-free)."""
+    r0 = X[0, j] - xi0; r1 = X[1, j] - xi1; r2 = X[2, j] - xi2
+    d2 = r0 * r0 + r1 * r1 + r2 * r2
+    inv = _inverse_distance(d2)
+    g0 = WF[0, j] - ci * WN[0, j]
+    g1 = WF[1, j] - ci * WN[1, j]
+    g2 = WF[2, j] - ci * WN[2, j]
+    cc = (r0 * g0 + r1 * g1 + r2 * g2) * inv * inv * inv
+    return g0 * inv + r0 * cc, g1 * inv + r1 * cc, g2 * inv + r2 * cc, r0, r1, r2, inv
+
+
+@njit(cache=True, inline="always", fastmath=True)
 def _point_sum(X, WF, WN, xi0, xi1, xi2, ci):
     """sum_{j: x_j != x_i} G(x_j - x_i) . (wf_j - ci wn_j) over all nodes (X, WF, WN by
     component, (3, N)); the coincident target is masked branch-free, as in stokeslet_sum, so
     that the whole loop runs on vector instructions."""
     s0 = 0.0; s1 = 0.0; s2 = 0.0
     for j in range(X.shape[1]):
-        r0 = X[0, j] - xi0; r1 = X[1, j] - xi1; r2 = X[2, j] - xi2
-        d2 = r0 * r0 + r1 * r1 + r2 * r2
-        inv = _inverse_distance(d2)
-        g0 = WF[0, j] - ci * WN[0, j]
-        g1 = WF[1, j] - ci * WN[1, j]
-        g2 = WF[2, j] - ci * WN[2, j]
-        cc = (r0 * g0 + r1 * g1 + r2 * g2) * inv * inv * inv
-        s0 += g0 * inv + r0 * cc
-        s1 += g1 * inv + r1 * cc
-        s2 += g2 * inv + r2 * cc
+        t0, t1, t2, r0, r1, r2, inv = _point_term(X, WF, WN, j, xi0, xi1, xi2, ci)
+        s0 += t0; s1 += t1; s2 += t2
     return s0, s1, s2
+
+
+@njit(cache=True, inline="always", fastmath=True)
+def _point_sum_weights(X, WF, WN, A, G, i, xi0, xi1, xi2, ci):
+    """:func:`_point_sum`, writing row i of the double layer's pair weights G on the way: G[i, j]
+    = g of :func:`_stresslet_factor` (A: the area vectors by component), from the r and 1/|r|
+    the single layer computes anyway, so that a solve at lambda != 1 does not take the square
+    roots and divisions of its N^2 pairs twice (:func:`single_layer_weights`)."""
+    s0 = 0.0; s1 = 0.0; s2 = 0.0
+    for j in range(X.shape[1]):
+        t0, t1, t2, r0, r1, r2, inv = _point_term(X, WF, WN, j, xi0, xi1, xi2, ci)
+        s0 += t0; s1 += t1; s2 += t2
+        inv2 = inv * inv
+        G[i, j] = -6.0 * (r0 * A[0, j] + r1 * A[1, j] + r2 * A[2, j]) * inv * inv2 * inv2
+    return s0, s1, s2
+
+
+@njit(cache=True, inline="always", fastmath=True)
+def _single_layer_start(surf, f, load, near):
+    """The target-independent part of :func:`single_layer`: the normal load (work arrays of
+    ``load``), the points and the pre-weighted densities by component (X, w f, w nu: the pair
+    loop then costs the floor's arithmetic + 3 FMAs), the near rule's points."""
+    x, tris, w, a = surf                   # Surface
+    subtract, nu, c = load                 # NormalLoad
+    n = x.shape[0]
+    if subtract == 0:
+        c[:] = 0.0
+        nu[:, :] = 0.0
+    else:
+        normal_field(w, a, subtract == 1, nu)
+        normal_load(f, nu, c)
+    X = np.empty((3, n))
+    wf = np.empty((3, n))
+    wn = np.empty((3, n))
+    _by_component(x, X)
+    for j in range(n):
+        for k in range(3):
+            wf[k, j] = w[j] * f[j, k]
+            wn[k, j] = w[j] * nu[j, k]
+    if near[1].shape[0] > 0:               # NearRule.tc: any near triangles
+        _near_points(x, tris, f, nu, near)
+    return X, wf, wn
+
+
+@njit(cache=True, inline="always", fastmath=True)
+def _single_layer_finish(i, X, wf, wn, s0, s1, s2, surf, f, load, rule, near, skip, out):
+    """out_i of :func:`single_layer` from the point sum (s0, s1, s2) over all nodes: minus the
+    skipped nodes' terms, plus the self and near corrections."""
+    x, tris, w, a = surf                   # Surface
+    subtract, nu, c = load                 # NormalLoad
+    skip_ptr, skip_node, ring_skipped = skip   # PointSkip
+    xi0 = X[0, i]; xi1 = X[1, i]; xi2 = X[2, i]
+    ci = c[i]
+    for e in range(skip_ptr[i], skip_ptr[i + 1]):
+        j = skip_node[e]
+        if j != i:
+            t0, t1, t2 = stokeslet_dot(X[0, j] - xi0, X[1, j] - xi1, X[2, j] - xi2,
+                                       wf[0, j] - ci * wn[0, j], wf[1, j] - ci * wn[1, j],
+                                       wf[2, j] - ci * wn[2, j])
+            s0 -= t0; s1 -= t1; s2 -= t2
+    a0, a1, a2 = _self_target(i, x, tris, rule, f, nu, ci, not ring_skipped)
+    b0, b1, b2 = _near_target(i, x, near, f, nu, ci, ring_skipped)
+    out[i, 0] = s0 + a0 + b0; out[i, 1] = s1 + a1 + b1; out[i, 2] = s2 + a2 + b2
 
 
 @njit(cache=True, parallel=True, fastmath=True)
@@ -568,48 +645,35 @@ def single_layer(surf, f, load, rule, near, skip, out):
     because S[n] = 0 at the points of a closed surface (Pozrikidis 1992): the subtracted density
     has no normal part at the target, which removes the O(h) far-field vertex-rule error of the
     normal load, and a uniform normal load c nu gives exactly zero.
+
+    The point sum runs over the nodes not in skip_node[skip_ptr[i]:skip_ptr[i+1]]: the target,
+    and with ring_skipped its 1-ring too -- the vertex rule over its self and near triangles
+    gives those nodes exactly their lumped weight, which the corrections would subtract again
+    (so they subtract nothing for them).  It is summed as all nodes minus the skipped ones:
+    one unbroken loop over j vectorises, eight short ones do not.
     """
-    x, tris, w, a = surf                   # Surface
-    subtract, nu, c = load                 # NormalLoad
-    skip_ptr, skip_node, ring_skipped = skip   # PointSkip
-    n = x.shape[0]
-    if subtract == 0:
-        c[:] = 0.0
-        nu[:, :] = 0.0
-    else:
-        normal_field(w, a, subtract == 1, nu)
-        normal_load(f, nu, c)
-    # pre-weighted densities (by component, like the points: see _by_component): the pair
-    # loop then costs the floor's arithmetic + 3 FMAs
-    X = np.empty((3, n))
-    wf = np.empty((3, n))
-    wn = np.empty((3, n))
-    _by_component(x, X)
-    for j in range(n):
-        for k in range(3):
-            wf[k, j] = w[j] * f[j, k]
-            wn[k, j] = w[j] * nu[j, k]
-    if near[1].shape[0] > 0:               # NearRule.tc: any near triangles
-        near_points(x, tris, f, nu, near)
+    X, wf, wn = _single_layer_start(surf, f, load, near)
+    c = load[2]
+    for i in prange(X.shape[1]):
+        s0, s1, s2 = _point_sum(X, wf, wn, X[0, i], X[1, i], X[2, i], c[i])
+        _single_layer_finish(i, X, wf, wn, s0, s1, s2, surf, f, load, rule, near, skip, out)
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def single_layer_weights(surf, f, load, rule, near, skip, out, G):
+    """:func:`single_layer`, filling the double layer's pair weights G (N, N) of the same nodes
+    on the way (:func:`stresslet_weights`'s values, from the same pair loop): the right-hand
+    side of a solve at lambda != 1 and the weights its GMRES then reads
+    (``gmres_deflated(..., filled=True)``)."""
+    X, wf, wn = _single_layer_start(surf, f, load, near)
+    a = surf[3]
+    n = X.shape[1]
+    A = np.empty((3, n))
+    _by_component(a, A)
+    c = load[2]
     for i in prange(n):
-        xi0 = X[0, i]; xi1 = X[1, i]; xi2 = X[2, i]
-        ci = c[i]
-        # point sum over the nodes not in skip_node[skip_ptr[i]:skip_ptr[i+1]]: the target,
-        # and with ring_skipped its 1-ring too -- the vertex rule over its self and near
-        # triangles gives those nodes exactly their lumped weight, which the corrections would
-        # subtract again (so they subtract nothing for them).  Summed as all nodes minus the
-        # skipped ones: one unbroken loop over j vectorises, eight short ones do not.
-        s0, s1, s2 = _point_sum(X, wf, wn, xi0, xi1, xi2, ci)
-        for e in range(skip_ptr[i], skip_ptr[i + 1]):
-            j = skip_node[e]
-            if j != i:
-                t0, t1, t2 = stokeslet_dot(X[0, j] - xi0, X[1, j] - xi1, X[2, j] - xi2,
-                                           wf[0, j] - ci * wn[0, j], wf[1, j] - ci * wn[1, j],
-                                           wf[2, j] - ci * wn[2, j])
-                s0 -= t0; s1 -= t1; s2 -= t2
-        a0, a1, a2 = _self_target(i, x, tris, rule, f, nu, ci, not ring_skipped)
-        b0, b1, b2 = _near_target(i, x, near, f, nu, ci, ring_skipped)
-        out[i, 0] = s0 + a0 + b0; out[i, 1] = s1 + a1 + b1; out[i, 2] = s2 + a2 + b2
+        s0, s1, s2 = _point_sum_weights(X, wf, wn, A, G, i, X[0, i], X[1, i], X[2, i], c[i])
+        _single_layer_finish(i, X, wf, wn, s0, s1, s2, surf, f, load, rule, near, skip, out)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -832,7 +896,7 @@ def single_layer_strain(surf, f, load, strain, rule, near, skip, out):
             wf[j, k] = w[j] * f[j, k]
             wn[j, k] = w[j] * nu[j, k]
     if near[1].shape[0] > 0:               # NearRule.tc: any near triangles
-        near_points(x, tris, f, nu, near)
+        _near_points(x, tris, f, nu, near)
         near_field_points(x, tris, ls, near, Q)
     for i in prange(n):
         xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
@@ -1012,7 +1076,7 @@ def givens_column(H, cs, sn, g, k):
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def gmres_deflated(op, mat, b, x0, tol, restart, max_iterations, sol):
+def gmres_deflated(op, mat, b, x0, tol, restart, max_iterations, sol, filled=False):
     """Restarted GMRES (modified Gram-Schmidt Arnoldi, Givens rotations) on the deflated
     second-kind operator of :func:`_deflated_apply` (op: :class:`DeflatedOperator`; mat: the
     dense matrix of K, the (N, N) pair weights of stresslet_weights -- filled by the first
@@ -1020,6 +1084,9 @@ def gmres_deflated(op, mat, b, x0, tol, restart, max_iterations, sol):
     algorithm as ``stokes.gmres``; it stops when the Givens residual estimate |g_k+1| of the
     Arnoldi cycle is <= tol ||b||, or when the true residual ||b - A x|| <= tol ||b|| at the
     start of a cycle -- the latter is the only check of a warm start that is already good).
+
+    ``filled``: the pair weights in ``mat`` are already those of these nodes
+    (:func:`single_layer_weights`), so the first application reads them instead.
 
     Writes the solution into ``sol`` (3N,) and returns the number of Arnoldi matvecs."""
     m3 = b.shape[0]
@@ -1035,7 +1102,7 @@ def gmres_deflated(op, mat, b, x0, tol, restart, max_iterations, sol):
     _by_component(op[0], XA[0])
     _by_component(op[1], XA[1])
     total = 0
-    fill = True
+    fill = not filled
     while True:
         _deflated_apply(op, mat, sol, ku, r, fill, XA)
         fill = False

@@ -28,8 +28,10 @@ call (``_kernels.gmres_deflated``), started
 from the quadratic extrapolation in time of the previous three calls' solutions (1.8 Arnoldi
 steps per time step on the heaviest paper scene, against 4.1 from the linear extrapolation
 of two; see StokesSolver._initial_guess).  Up to ``pair_weights_max_nodes`` the double layer's
-geometric factor per node pair is computed by the first GMRES application of a call and read
-by the others (``_kernels.stresslet_weights``); without it, up to ``dense_max_nodes`` the
+geometric factor per node pair is computed once per call and read by every GMRES application
+(``_kernels.stresslet_weights``): in :meth:`StokesSolver.velocity` by the right-hand side's
+single layer, whose pair loop has the pair's distance already
+(``_kernels.single_layer_weights``), elsewhere by the first GMRES application; without it, up to ``dense_max_nodes`` the
 double-layer matrix is assembled once per call (benchmarks/stokes.py compares it with a dense
 LU of the same operator), and above, every application is the matrix-free sum.
 See _kernels for the quadrature.
@@ -151,8 +153,9 @@ class StokesSolver:
     pair_weights_max_nodes : int
         Up to this many nodes the double layer keeps its geometric factor per node pair
         (``_kernels.stresslet_weights``, N^2 doubles: 0.2 MB at 162 nodes, 3.3 MB at 642, 8 MB
-        at 1000), filled by the first GMRES application of a call and read by the others, which
-        then need no square root or division: per lambda = 5 step 1.16x faster than the
+        at 1000), filled once per call (by the right-hand side's single layer in
+        :meth:`velocity`, else by the first GMRES application) and read by the GMRES
+        applications, which then need no square root or division: per lambda = 5 step 1.16x faster than the
         matrix-free sum at 642 nodes and about 1.05x faster than the dense matrix at 162
         (docs/reports/performance.md section 9).  Dense backend, direct formulation.
     dense_max_nodes : int
@@ -278,9 +281,11 @@ class StokesSolver:
         return x
 
     # ------------------------------------------------------------------ operators
-    def _single_layer_raw(self, x, f):
+    def _single_layer_raw(self, x, f, weights=None):
         """Int G . f dS at the nodes (no prefactor), with the normal load subtracted when
-        enabled: S[f](x_i) - c_i S[nu](x_i); geometry must be current."""
+        enabled: S[f](x_i) - c_i S[nu](x_i); geometry must be current.  ``weights``: an (N, N)
+        array to fill with the double layer's pair weights of these nodes on the way (the
+        vertex rule and the dense backend only)."""
         f = np.ascontiguousarray(f, dtype=np.float64)
         if self.backend == "fmm":
             return self._single_layer_fmm(x, f)
@@ -289,6 +294,9 @@ class StokesSolver:
         load, rule, near, skip = self._single_layer_groups
         if self._strain is not None:    # single_layer_rule "strain-subtraction"
             bk.single_layer_strain(surf, f, load, self._strain, rule, near, skip, out)
+            return out
+        if weights is not None:
+            bk.single_layer_weights(surf, f, load, rule, near, skip, out, weights)
             return out
         bk.single_layer(surf, f, load, rule, near, skip, out)
         return out
@@ -345,14 +353,25 @@ class StokesSolver:
             raise ValueError(f"force_density must have shape ({self.n_points}, 3), got {f.shape}")
         uinf = self.flow.velocity(x, t)
         lam = self.viscosity_ratio
-        s = self._single_layer_raw(x, f)
+        filled = self._fills_weights()
+        if filled:    # the right-hand side's pair loop also fills the double layer's weights
+            s = self._single_layer_raw(x, f, weights=self._mat)
+        else:
+            s = self._single_layer_raw(x, f)
         if lam == 1.0:
             self.last_iterations = 0
             s *= 1.0 / (8.0 * np.pi)
             s += uinf
             return s
         rhs = (2.0 / (1.0 + lam)) * uinf + s / (4.0 * np.pi * (1.0 + lam))
-        return self._solve_second_kind(x, rhs, t)
+        return self._solve_second_kind(x, rhs, t, filled=filled)
+
+    def _fills_weights(self) -> bool:
+        """Whether :meth:`velocity` fills the pair weights in its single layer's pair loop
+        (``stokes._kernels.single_layer_weights``) for the GMRES that follows: lambda != 1,
+        the pair weights, the vertex single-layer rule, this class's double layer."""
+        return (self._mat is not None and self.pair_weights and self.viscosity_ratio != 1.0
+                and self.has_pair_weights and self._strain is None and self.backend == "dense")
 
     def compiled_single_layer(self):
         """The kernel groups of the lambda = 1 velocity for a compiled loop calling the kernels
@@ -492,9 +511,10 @@ class StokesSolver:
         bk.remove_rigid_part(np.ascontiguousarray(w), self._V, self._w, self.kappa / (1.0 + self.kappa), u)
         return u.reshape(n, 3)
 
-    def _solve_second_kind(self, x, rhs, t: float = 0.0):
+    def _solve_second_kind(self, x, rhs, t: float = 0.0, filled: bool = False):
         """Solve u - kappa D[u] = rhs with normal-mode and rigid-mode Wielandt deflation (t:
-        the time of the call, for the warm start)."""
+        the time of the call, for the warm start; ``filled``: the pair weights are already
+        those of x)."""
         n = self.n_points
         kap = self.kappa
         a = self._a.reshape(-1)
@@ -535,7 +555,8 @@ class StokesSolver:
             w, its = gmres(matvec, b, w0, self.tol, self.restart, self.max_iterations)
         else:
             w = np.empty_like(b)
-            its = int(bk.gmres_deflated(op, mat, b, w0, self.tol, self.restart, self.max_iterations, w))
+            its = int(bk.gmres_deflated(op, mat, b, w0, self.tol, self.restart, self.max_iterations, w,
+                                        bool(filled)))
         self.last_residual = None
         if its >= self.max_iterations:
             r = b - matvec(w)
