@@ -19,6 +19,7 @@ from capsule_fem.rundir.checkpoint import load_checkpoint
 from capsule_fem.rundir.diagnostics import read_diagnostics
 from capsule_fem.stepping.guards import Guards, InstabilityError
 
+from helpers.loops import run_in_loop, same_checkpoint, same_diagnostics
 from helpers.scenes import scene_from
 
 SMALL = {
@@ -34,19 +35,9 @@ def _scene(**over):
     return scene_from(SMALL, **over)
 
 
-def _run(sc, out, loop, monkeypatch, **kw):
-    monkeypatch.setattr(Segment, "loop", loop)
-    return run(sc, out, quiet=True, force=not kw.get("resume", False), **kw)
-
-
 def _same_run(a, b):
-    da, db = read_diagnostics(a / "diagnostics.h5"), read_diagnostics(b / "diagnostics.h5")
-    assert set(da) == set(db)
-    for key in da:
-        assert np.array_equal(da[key], db[key], equal_nan=True), key
-    ca, cb = load_checkpoint(a / "checkpoint.npz"), load_checkpoint(b / "checkpoint.npz")
-    assert np.array_equal(ca["state"], cb["state"])
-    assert (ca["t"], ca["step"], ca["dt"]) == (cb["t"], cb["step"], cb["dt"])
+    da = same_diagnostics(a, b)
+    ca, cb = same_checkpoint(a, b)
     assert np.array_equal(ca["history"]["v_prev"], cb["history"]["v_prev"])
     return da
 
@@ -66,8 +57,8 @@ def _same_run(a, b):
         "tolerance", "tolerance-lambda5", "ab3", "ab3-tolerance", "ab3-tolerance-lambda5"])
 def test_compiled_loop_equals_python_loop_bitwise(over, tmp_path, monkeypatch):
     sc = _scene(**over)
-    sa = _run(sc, tmp_path / "compiled", "compiled", monkeypatch)
-    sb = _run(sc, tmp_path / "python", "python", monkeypatch)
+    sa = run_in_loop(sc, tmp_path / "compiled", "compiled", monkeypatch)
+    sb = run_in_loop(sc, tmp_path / "python", "python", monkeypatch)
     d = _same_run(tmp_path / "compiled", tmp_path / "python")
     assert sa["steps"] == sb["steps"]
     assert sa["velocity_evaluations_this_segment"] == sb["velocity_evaluations_this_segment"]
@@ -80,8 +71,8 @@ def test_compiled_loop_equals_python_loop_bitwise(over, tmp_path, monkeypatch):
 def test_events_land_exactly_on_observer_times(tmp_path, monkeypatch):
     # odd intervals: the last step before each event is shortened (or halved) to land on it
     sc = _scene(output__diagnostics_every=0.037, output__checkpoint_every=0.11, time__t_end=0.25)
-    _run(sc, tmp_path / "c", "compiled", monkeypatch)
-    _run(sc, tmp_path / "p", "python", monkeypatch)
+    run_in_loop(sc, tmp_path / "c", "compiled", monkeypatch)
+    run_in_loop(sc, tmp_path / "p", "python", monkeypatch)
     d = _same_run(tmp_path / "c", tmp_path / "p")
     assert len(d["t"]) == 7       # 0, 0.037, ..., 0.222
     assert np.allclose(d["t"], 0.037 * np.arange(7), rtol=0, atol=1e-12)
@@ -90,14 +81,14 @@ def test_events_land_exactly_on_observer_times(tmp_path, monkeypatch):
 
 def test_resume_from_checkpoint_is_bitwise_on_the_compiled_path(tmp_path, monkeypatch):
     sc = _scene()
-    _run(sc, tmp_path / "full", "compiled", monkeypatch)
-    _run(_scene(time__t_end=0.3), tmp_path / "resumed", "compiled", monkeypatch)
-    s = _run(sc, tmp_path / "resumed", "compiled", monkeypatch, resume=True)
+    run_in_loop(sc, tmp_path / "full", "compiled", monkeypatch)
+    run_in_loop(_scene(time__t_end=0.3), tmp_path / "resumed", "compiled", monkeypatch)
+    s = run_in_loop(sc, tmp_path / "resumed", "compiled", monkeypatch, resume=True)
     _same_run(tmp_path / "full", tmp_path / "resumed")
     assert s["steps"] == load_checkpoint(tmp_path / "full" / "checkpoint.npz")["step"]
     # and the Python loop resuming the compiled loop's checkpoint continues it bit for bit
-    _run(_scene(time__t_end=0.3), tmp_path / "mixed", "compiled", monkeypatch)
-    _run(sc, tmp_path / "mixed", "python", monkeypatch, resume=True)
+    run_in_loop(_scene(time__t_end=0.3), tmp_path / "mixed", "compiled", monkeypatch)
+    run_in_loop(sc, tmp_path / "mixed", "python", monkeypatch, resume=True)
     _same_run(tmp_path / "full", tmp_path / "mixed")
 
 
@@ -108,7 +99,7 @@ def test_a_guard_stops_both_loops_alike(tmp_path, monkeypatch):
     errors = {}
     for loop in ("compiled", "python"):
         with pytest.raises(InstabilityError) as ei:
-            _run(sc, tmp_path / loop, loop, monkeypatch)
+            run_in_loop(sc, tmp_path / loop, loop, monkeypatch)
         errors[loop] = str(ei.value)
     assert errors["compiled"] == errors["python"] and "volume changed" in errors["python"]
     a = load_checkpoint(tmp_path / "compiled" / "last_good.npz")
@@ -129,14 +120,14 @@ def test_other_double_layers_and_resume_at_lambda_5(dense, weights, tmp_path, mo
     sc = _scene(flow__viscosity_ratio=5.0)
     solver = build_model(sc).solver
     assert solver.dense == (dense > 0) and not solver.pair_weights
-    _run(sc, tmp_path / "python", "python", monkeypatch)
-    _run(sc, tmp_path / "full", "compiled", monkeypatch)
+    run_in_loop(sc, tmp_path / "python", "python", monkeypatch)
+    run_in_loop(sc, tmp_path / "full", "compiled", monkeypatch)
     _same_run(tmp_path / "full", tmp_path / "python")
-    _run(_scene(flow__viscosity_ratio=5.0, time__t_end=0.3), tmp_path / "resumed", "compiled", monkeypatch)
-    _run(sc, tmp_path / "resumed", "compiled", monkeypatch, resume=True)
+    run_in_loop(_scene(flow__viscosity_ratio=5.0, time__t_end=0.3), tmp_path / "resumed", "compiled", monkeypatch)
+    run_in_loop(sc, tmp_path / "resumed", "compiled", monkeypatch, resume=True)
     _same_run(tmp_path / "full", tmp_path / "resumed")
-    _run(_scene(flow__viscosity_ratio=5.0, time__t_end=0.3), tmp_path / "mixed", "compiled", monkeypatch)
-    _run(sc, tmp_path / "mixed", "python", monkeypatch, resume=True)
+    run_in_loop(_scene(flow__viscosity_ratio=5.0, time__t_end=0.3), tmp_path / "mixed", "compiled", monkeypatch)
+    run_in_loop(sc, tmp_path / "mixed", "python", monkeypatch, resume=True)
     _same_run(tmp_path / "full", tmp_path / "mixed")
 
 
@@ -148,9 +139,9 @@ def test_gmres_at_max_iterations_is_repeated_in_python(tmp_path, monkeypatch):
                         {**StokesSolver.__init__.__kwdefaults__, "max_iterations": 2})
     sc = _scene(flow__viscosity_ratio=5.0, time__t_end=0.1)
     with pytest.warns(RuntimeWarning, match="GMRES stopped"):
-        _run(sc, tmp_path / "c", "compiled", monkeypatch)
+        run_in_loop(sc, tmp_path / "c", "compiled", monkeypatch)
     with pytest.warns(RuntimeWarning, match="GMRES stopped"):
-        _run(sc, tmp_path / "p", "python", monkeypatch)
+        run_in_loop(sc, tmp_path / "p", "python", monkeypatch)
     _same_run(tmp_path / "c", tmp_path / "p")
 
 
@@ -245,7 +236,7 @@ def test_the_step_after_a_record_takes_the_observed_velocity(tmp_path, monkeypat
     for lam in (1.0, 5.0):
         given.clear()
         out = tmp_path / f"lam{lam}"
-        _run(_scene(flow__viscosity_ratio=lam), out, "compiled", monkeypatch)
+        run_in_loop(_scene(flow__viscosity_ratio=lam), out, "compiled", monkeypatch)
         records = len(read_diagnostics(out / "diagnostics.h5")["t"])
         assert sum(given) == records - 1 and records == 13
 

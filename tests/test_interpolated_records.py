@@ -21,13 +21,12 @@ import pytest
 from capsule_fem.model.fast_step import CompiledLoop
 from capsule_fem.model.model import build_model
 from capsule_fem.model.scene import SceneError, parse_scene
-from capsule_fem.run.loop import Segment
-from capsule_fem.run.runner import run
 from capsule_fem.rundir.checkpoint import load_checkpoint
 from capsule_fem.rundir.diagnostics import read_diagnostics
 from capsule_fem.stepping.guards import Guards
 from capsule_fem.stepping.integrators import make_integrator
 
+from helpers.loops import run_in_loop, same_checkpoint, same_diagnostics
 from helpers.scenes import scene_from
 
 SMALL = {
@@ -44,25 +43,6 @@ def _scene(**over):
     return scene_from(SMALL, **over)
 
 
-def _run(sc, out, loop, monkeypatch, **kw):
-    monkeypatch.setattr(Segment, "loop", loop)
-    return run(sc, out, quiet=True, force=not kw.get("resume", False), **kw)
-
-
-def _diagnostics_equal(a, b):
-    da, db = read_diagnostics(a / "diagnostics.h5"), read_diagnostics(b / "diagnostics.h5")
-    assert set(da) == set(db)
-    for key in da:
-        assert np.array_equal(da[key], db[key], equal_nan=True), key
-    return da
-
-
-def _checkpoints_equal(a, b):
-    ca, cb = load_checkpoint(a / "checkpoint.npz"), load_checkpoint(b / "checkpoint.npz")
-    assert np.array_equal(ca["state"], cb["state"])
-    assert (ca["t"], ca["step"], ca["dt"]) == (cb["t"], cb["step"], cb["dt"])
-
-
 @pytest.mark.parametrize("over", [
     {},
     {"flow__viscosity_ratio": 1.0},
@@ -70,10 +50,10 @@ def _checkpoints_equal(a, b):
 ], ids=["ab3-lambda5", "ab3-lambda1", "ab2-lambda5"])
 def test_compiled_and_python_loops_give_the_same_interpolated_records(over, tmp_path, monkeypatch):
     sc = _scene(**over)
-    sa = _run(sc, tmp_path / "compiled", "compiled", monkeypatch)
-    sb = _run(sc, tmp_path / "python", "python", monkeypatch)
-    d = _diagnostics_equal(tmp_path / "compiled", tmp_path / "python")
-    _checkpoints_equal(tmp_path / "compiled", tmp_path / "python")
+    sa = run_in_loop(sc, tmp_path / "compiled", "compiled", monkeypatch)
+    sb = run_in_loop(sc, tmp_path / "python", "python", monkeypatch)
+    d = same_diagnostics(tmp_path / "compiled", tmp_path / "python")
+    same_checkpoint(tmp_path / "compiled", tmp_path / "python")
     assert sa["steps"] == sb["steps"] and sa["step_limits"] == sb["step_limits"]
     # the records still sit on their grid: interpolated at k * 0.05, not at step ends
     assert np.allclose(d["t"], np.arange(13) * 0.05, rtol=0, atol=1e-12)
@@ -88,8 +68,8 @@ def test_steps_do_not_depend_on_the_record_interval(tmp_path, monkeypatch):
     runs = {}
     for every in (0.0625, 0.1875):
         out = tmp_path / f"every{every}"
-        runs[every] = _run(_scene(output__diagnostics_every=every), out, "compiled", monkeypatch)
-    _checkpoints_equal(tmp_path / "every0.0625", tmp_path / "every0.1875")
+        runs[every] = run_in_loop(_scene(output__diagnostics_every=every), out, "compiled", monkeypatch)
+    same_checkpoint(tmp_path / "every0.0625", tmp_path / "every0.1875")
     assert runs[0.0625]["steps"] == runs[0.1875]["steps"]
     # and the records they share are the same numbers
     a = read_diagnostics(tmp_path / "every0.0625" / "diagnostics.h5")
@@ -99,18 +79,18 @@ def test_steps_do_not_depend_on_the_record_interval(tmp_path, monkeypatch):
 
 
 def test_landing_costs_steps_that_interpolation_does_not(tmp_path, monkeypatch):
-    landed = _run(_scene(output__interpolate_diagnostics=False), tmp_path / "landed", "compiled",
+    landed = run_in_loop(_scene(output__interpolate_diagnostics=False), tmp_path / "landed", "compiled",
                   monkeypatch)
-    interpolated = _run(_scene(), tmp_path / "interpolated", "compiled", monkeypatch)
+    interpolated = run_in_loop(_scene(), tmp_path / "interpolated", "compiled", monkeypatch)
     assert interpolated["steps"] < landed["steps"]
 
 
 def test_resume_continues_an_interpolating_run_bitwise(tmp_path, monkeypatch):
-    _run(_scene(), tmp_path / "straight", "compiled", monkeypatch)
-    _run(_scene(time__t_end=0.3), tmp_path / "split", "compiled", monkeypatch)
-    _run(_scene(), tmp_path / "split", "compiled", monkeypatch, resume=True)
-    _diagnostics_equal(tmp_path / "straight", tmp_path / "split")
-    _checkpoints_equal(tmp_path / "straight", tmp_path / "split")
+    run_in_loop(_scene(), tmp_path / "straight", "compiled", monkeypatch)
+    run_in_loop(_scene(time__t_end=0.3), tmp_path / "split", "compiled", monkeypatch)
+    run_in_loop(_scene(), tmp_path / "split", "compiled", monkeypatch, resume=True)
+    same_diagnostics(tmp_path / "straight", tmp_path / "split")
+    same_checkpoint(tmp_path / "straight", tmp_path / "split")
 
 
 @pytest.mark.parametrize("tol", [1e-4, 1e-6])
@@ -118,7 +98,7 @@ def test_interpolated_records_agree_with_landed_ones_to_the_tolerance(tol, tmp_p
     d = {}
     for interp in (False, True):
         out = tmp_path / f"i{interp}"
-        _run(_scene(time__tolerance=tol, output__interpolate_diagnostics=interp), out, "compiled",
+        run_in_loop(_scene(time__tolerance=tol, output__interpolate_diagnostics=interp), out, "compiled",
              monkeypatch)
         d[interp] = read_diagnostics(out / "diagnostics.h5")
     assert np.array_equal(d[False]["t"], d[True]["t"])
@@ -134,7 +114,7 @@ def test_the_stress_of_interpolated_records_converges_with_the_tolerance(tmp_pat
         d = {}
         for interp in (False, True):
             out = tmp_path / f"t{tol}_{interp}"
-            _run(_scene(time__tolerance=tol, output__interpolate_diagnostics=interp), out,
+            run_in_loop(_scene(time__tolerance=tol, output__interpolate_diagnostics=interp), out,
                  "compiled", monkeypatch)
             d[interp] = read_diagnostics(out / "diagnostics.h5")["particle_stress"]
         diff[tol] = np.abs(d[False] - d[True]).max()
@@ -197,7 +177,7 @@ def test_a_drop_interpolates_its_records_and_markers(tmp_path, monkeypatch):
     d = {}
     for interp in (False, True):
         out = tmp_path / f"i{interp}"
-        _run(_scene(output__interpolate_diagnostics=interp, **over), out, "auto", monkeypatch)
+        run_in_loop(_scene(output__interpolate_diagnostics=interp, **over), out, "auto", monkeypatch)
         d[interp] = read_diagnostics(out / "diagnostics.h5")
     assert np.array_equal(d[False]["t"], d[True]["t"])
     tol = SMALL["time"]["tolerance"]
@@ -212,10 +192,10 @@ def test_a_guard_stops_both_loops_alike_when_interpolating(tmp_path, monkeypatch
     errors = {}
     for loop in ("compiled", "python"):
         with pytest.raises(InstabilityError) as ei:
-            _run(sc, tmp_path / loop, loop, monkeypatch)
+            run_in_loop(sc, tmp_path / loop, loop, monkeypatch)
         errors[loop] = str(ei.value)
     assert errors["compiled"] == errors["python"] and "volume changed" in errors["python"]
     a = load_checkpoint(tmp_path / "compiled" / "last_good.npz")
     b = load_checkpoint(tmp_path / "python" / "last_good.npz")
     assert np.array_equal(a["state"], b["state"]) and (a["t"], a["step"]) == (b["t"], b["step"])
-    _diagnostics_equal(tmp_path / "compiled", tmp_path / "python")
+    same_diagnostics(tmp_path / "compiled", tmp_path / "python")
