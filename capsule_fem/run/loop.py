@@ -228,6 +228,12 @@ class Segment:
         t_land = min([ob.schedule.next_time for ob in self.observers[1:]] + [t_end])
         return t_land, self.observers[0].schedule.next_time
 
+    @property
+    def _record_margin(self) -> float:
+        """How close before a record time a step may end and count as passing it (the event
+        tolerance of the record interval, as for landing)."""
+        return EVENT_TOL * self.observers[0].schedule.every
+
     def _fire_crossed(self, lands: bool) -> None:
         """The records whose times the last step passed, from its dense output; one at the
         step's end too when the step did not land there (it ended on it by chance)."""
@@ -236,7 +242,7 @@ class Segment:
         (x_old, t_old), self._crossed = self._crossed, None
         diag = self.observers[0]
         sched = diag.schedule
-        close = EVENT_TOL * sched.every
+        close = self._record_margin
         while sched.due(self.t) and not (lands and sched.next_time >= self.t - close):
             t_r = sched.next_time
             state = self.integ.dense_state(x_old, t_r - t_old)
@@ -264,7 +270,7 @@ class Segment:
             h, lands = land_in_equal_steps(t, dt_ad, t_ev)
         else:
             h, lands = land_on_event(t, dt_ad, t_ev)
-        close = EVENT_TOL * self.observers[0].schedule.every
+        close = self._record_margin
         if t + h >= t_cross - close and not self.integ.can_interpolate:
             # no polynomial to interpolate with (Heun's step): end on the record instead, and
             # only this step is shorter (the steps do not depend on the record times)
@@ -297,7 +303,7 @@ class Segment:
         # instead of solving again (one solve fewer per record, same bits)
         observed = self.model.observed_state_velocity(self.state, self.t)
         v_first, undo = observed if observed is not None else (None, None)
-        close = EVENT_TOL * self.observers[0].schedule.every
+        close = self._record_margin
         state, t, steps, h, lands, guard = self.compiled.advance(self.state, self.t, t_ev, t_stop,
                                                                  self._chunk, self.integ, v_first,
                                                                  t_cross=t_cross - close)

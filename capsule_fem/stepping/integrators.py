@@ -458,13 +458,12 @@ class AB3(AB2):
 def _dense(x_old, velocities, s, weights, kernel):
     """x_old + the step formula of ``kernel`` (ab2_advance with s, b0, b1; ab3_advance with c0,
     c1, c2), the compiled pass the step itself made (bitwise the state a step s would reach)."""
-    arrays = (x_old,) + tuple(velocities)
     x = np.ascontiguousarray(x_old, dtype=np.float64)
     if not all(a.dtype == np.float64 and a.shape == x.shape and a.flags.c_contiguous
-               for a in arrays[1:]):
+               for a in velocities):
         raise ValueError("dense_state needs the history as float64 arrays of the state's shape")
     out, dv = np.empty_like(x), np.empty_like(x)
-    flat = tuple(a.reshape(-1) for a in (x,) + arrays[1:])
+    flat = tuple(a.reshape(-1) for a in (x, *velocities))
     if s is None:
         kernel(*flat, *(float(c) for c in weights), out.reshape(-1), dv.reshape(-1))
     else:
