@@ -11,6 +11,7 @@ import math
 import numpy as np
 import pytest
 
+from helpers import ode
 from helpers.convergence import assert_order
 from helpers.crash import assert_same_diagnostics, crash_then_resume
 
@@ -20,27 +21,8 @@ from capsule_fem.run.runner import run
 from capsule_fem.stepping import control
 from capsule_fem.stepping.integrators import AB3, ab3_coefficients, make_integrator
 
-# x' = -x + cos t (three components): x(t) = (cos t + sin t) / 2 + (x0 - 1/2) e^-t
-X0 = np.array([[1.0, -0.5, 2.0]])
-
-
-def _exact(t):
-    return 0.5 * (math.cos(t) + math.sin(t)) + (X0 - 0.5) * math.exp(-t)
-
-
-def _f(x, t):
-    return -x + math.cos(t)
-
-
-def _variable_steps(h, t_end):
-    """Steps cycling through h, 1.5 h, 0.7 h (ratios 1.5, 0.47, 1.43) to t_end exactly."""
-    out, t, k = [], 0.0, 0
-    while t < t_end - 1e-12:
-        dt = min(h * (1.0, 1.5, 0.7)[k % 3], t_end - t)
-        out.append(dt)
-        t += dt
-        k += 1
-    return out
+X0 = ode.X0
+_exact, _f, _variable_steps = ode.exact, ode.f, ode.variable_steps
 
 
 def test_constant_step_weights_are_the_classical_ones():

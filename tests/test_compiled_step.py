@@ -17,9 +17,9 @@ from capsule_fem.run.loop import Segment
 from capsule_fem.run.runner import run
 from capsule_fem.rundir.checkpoint import load_checkpoint
 from capsule_fem.rundir.diagnostics import read_diagnostics
-from capsule_fem.stepping.guards import Guards, InstabilityError
+from capsule_fem.stepping.guards import Guards
 
-from helpers.loops import run_in_loop, same_checkpoint, same_diagnostics
+from helpers.loops import run_in_loop, same_checkpoint, same_diagnostics, same_instability
 from helpers.scenes import scene_from
 
 SMALL = {
@@ -53,8 +53,13 @@ def _same_run(a, b):
     {"time__scheme": "ab3"},                                # AB3, fixed rule
     {"time__scheme": "ab3", "time__tolerance": 1e-5},       # AB3, its controller and caps
     {"time__scheme": "ab3", "time__tolerance": 1e-5, "flow__viscosity_ratio": 5.0},
+    {"time__scheme": "abm4", "time__dt_factor": 0.1},       # ABM4: predictor, corrector
+    {"time__scheme": "abm4", "time__dt_factor": 0.1, "flow__viscosity_ratio": 5.0},
+    {"time__scheme": "abm4", "time__dt_factor": 0.1, "flow__viscosity_ratio": 5.0,
+     "output__interpolate_diagnostics": True},              # ABM4's dense output, record solves
 ], ids=["default", "neo-hookean-no-correction", "max_dt-no-bending", "lambda5", "lambda0.2-no-correction",
-        "tolerance", "tolerance-lambda5", "ab3", "ab3-tolerance", "ab3-tolerance-lambda5"])
+        "tolerance", "tolerance-lambda5", "ab3", "ab3-tolerance", "ab3-tolerance-lambda5", "abm4",
+        "abm4-lambda5", "abm4-interpolated-lambda5"])
 def test_compiled_loop_equals_python_loop_bitwise(over, tmp_path, monkeypatch):
     sc = _scene(**over)
     sa = run_in_loop(sc, tmp_path / "compiled", "compiled", monkeypatch)
@@ -96,15 +101,17 @@ def test_a_guard_stops_both_loops_alike(tmp_path, monkeypatch):
     # the volume bound trips after some steps: the compiled loop stops before the failing
     # step and Python repeats it, so the error, its time and last_good.npz are today's
     sc = _scene(time__max_volume_change=2e-4, time__volume_correction=False, time__t_end=5.0)
-    errors = {}
-    for loop in ("compiled", "python"):
-        with pytest.raises(InstabilityError) as ei:
-            run_in_loop(sc, tmp_path / loop, loop, monkeypatch)
-        errors[loop] = str(ei.value)
-    assert errors["compiled"] == errors["python"] and "volume changed" in errors["python"]
-    a = load_checkpoint(tmp_path / "compiled" / "last_good.npz")
-    b = load_checkpoint(tmp_path / "python" / "last_good.npz")
-    assert np.array_equal(a["state"], b["state"]) and (a["t"], a["step"]) == (b["t"], b["step"])
+    assert "volume changed" in same_instability(sc, tmp_path, monkeypatch)
+
+
+def test_abm4s_oscillation_guard_stops_both_loops_alike(tmp_path, monkeypatch):
+    # past ABM4's shear limit (dt_factor 0.5; 0.3 ran to t = 20 here, and at level 2 0.25
+    # was stable and 0.3 not, benchmarks/abm4.py) its own oscillation guard trips at t = 9.5;
+    # the compiled loop stops before that step and the Python step raises, with the same
+    # error and last_good.npz (a larger step inverts a triangle first)
+    sc = _scene(time__scheme="abm4", time__dt_factor=0.5, membrane__bending_modulus=0.0,
+                time__t_end=12.0)
+    assert "oscillation" in same_instability(sc, tmp_path, monkeypatch)
 
 
 @pytest.mark.parametrize("dense,weights", [(400, 0), (0, 0)], ids=["dense-matrix", "plain-sum"])

@@ -21,12 +21,11 @@ import pytest
 from capsule_fem.model.fast_step import CompiledLoop
 from capsule_fem.model.model import build_model
 from capsule_fem.model.scene import SceneError, parse_scene
-from capsule_fem.rundir.checkpoint import load_checkpoint
 from capsule_fem.rundir.diagnostics import read_diagnostics
 from capsule_fem.stepping.guards import Guards
 from capsule_fem.stepping.integrators import make_integrator
 
-from helpers.loops import run_in_loop, same_checkpoint, same_diagnostics
+from helpers.loops import run_in_loop, same_checkpoint, same_diagnostics, same_instability
 from helpers.scenes import scene_from
 
 SMALL = {
@@ -187,15 +186,6 @@ def test_a_drop_interpolates_its_records_and_markers(tmp_path, monkeypatch):
 def test_a_guard_stops_both_loops_alike_when_interpolating(tmp_path, monkeypatch):
     # as tests/test_compiled_step.py for landed records: the same error at the same time, and
     # a last_good.npz at the same state of the trajectory (a step's end, not a record's state)
-    from capsule_fem.stepping.guards import InstabilityError
     sc = _scene(time__max_volume_change=2e-4, time__volume_correction=False, time__t_end=5.0)
-    errors = {}
-    for loop in ("compiled", "python"):
-        with pytest.raises(InstabilityError) as ei:
-            run_in_loop(sc, tmp_path / loop, loop, monkeypatch)
-        errors[loop] = str(ei.value)
-    assert errors["compiled"] == errors["python"] and "volume changed" in errors["python"]
-    a = load_checkpoint(tmp_path / "compiled" / "last_good.npz")
-    b = load_checkpoint(tmp_path / "python" / "last_good.npz")
-    assert np.array_equal(a["state"], b["state"]) and (a["t"], a["step"]) == (b["t"], b["step"])
+    assert "volume changed" in same_instability(sc, tmp_path, monkeypatch)
     same_diagnostics(tmp_path / "compiled", tmp_path / "python")

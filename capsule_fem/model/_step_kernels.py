@@ -110,6 +110,15 @@ from capsule_fem.stepping.compiled import (
     third_difference_rows as _third_difference_rows,
 )
 from capsule_fem.stepping.compiled import (
+    adams_weights as _adams_weights,
+)
+from capsule_fem.stepping.compiled import (
+    pece_correct as _pece_correct,
+)
+from capsule_fem.stepping.compiled import (
+    pece_oscillation as _pece_oscillation,
+)
+from capsule_fem.stepping.compiled import (
     second_difference_rows as _second_difference_rows,
 )
 from capsule_fem.stokes.compiled import (
@@ -348,9 +357,14 @@ def advance_ab2(x, t, t_event, t_cross, t_stop, max_steps, rule, guard, hist, me
     safety, grow, shrink, start_fraction = controller
     tri, edges, V0, A0, max_dv, max_da, osc_ratio, osc_steps, n_old, n_new, vn, res = guard
     (v_prev, dv_prev, dt_prev, have_dv, streak, v_prev2, dt_prev2, limit_counts, v_prev3, dt_prev3,
-     recent, recent_count) = hist
-    keep2 = tolerance > 0.0 or order == 3     # v_prev2 kept (the controller's, or AB3's)
-    keep3 = tolerance > 0.0 and order == 3    # v_prev3 kept (AB3's controller)
+     recent, recent_count, osc_big, osc_change, osc_count) = hist
+    keep2 = tolerance > 0.0 or order >= 3     # v_prev2 kept (the controller's, AB3's, ABM4's)
+    # ABM4's oscillation window as it was before the step under way (put back if not taken)
+    osc_saved = (osc_big.copy(), osc_change.copy(), osc_count.copy())
+    am_times = (np.empty(3), np.empty(4))
+    am_weights = (np.empty(3), np.empty(4))
+    keep3 = (tolerance > 0.0 and order == 3) or order == 4   # v_prev3 kept (AB3's controller,
+    # ABM4's dense output)
     f, u, s, uinf, area, rhs, x_new, x_mid, dv, v, x_old = work
     crossed = False
     t_old = t
@@ -383,7 +397,11 @@ def advance_ab2(x, t, t_event, t_cross, t_stop, max_steps, rule, guard, hist, me
         if 0.0 < max_dt < dt:
             dt = max_dt
             cap_code = _MAX_DT
-        # the solver's warm start kept for a step that is not taken
+        # the solver's warm start (and ABM4's window) kept for a step that is not taken
+        if order == 4:
+            osc_saved[0][:] = osc_big
+            osc_saved[1][:] = osc_change
+            osc_saved[2][:] = osc_count
         if second is not None:
             W_saved[:, :] = W
             T_saved[:] = T
@@ -453,6 +471,40 @@ def advance_ab2(x, t, t_event, t_cross, t_stop, max_steps, rule, guard, hist, me
                 for k in range(3):
                     x_new[i, k] = x[i, k] + hh * (v[i, k] + u[i, k])
             step_evaluations = 2
+        elif order == 4:         # ABM4.step: AB2 / AB3 predicts into x_mid, v* into u, AM corrects
+            if dt_prev2 > 0.0:
+                c0, c1, c2 = _ab3_weights(h, dt_prev, dt_prev2)
+                dmax, vmax = _ab3_advance(x.reshape(n3), v.reshape(n3), v_prev.reshape(n3),
+                                          v_prev2.reshape(n3), c0, c1, c2, x_mid.reshape(n3),
+                                          dv.reshape(n3))
+                tm, wt = am_times[1], am_weights[1]
+                tm[0] = h
+                tm[1] = 0.0
+                tm[2] = -dt_prev
+                tm[3] = -dt_prev - dt_prev2
+                older = v_prev2
+            else:
+                r = h / dt_prev
+                dmax, vmax = _ab2_advance(x.reshape(n3), v.reshape(n3), v_prev.reshape(n3), h,
+                                          1.0 + 0.5 * r, -0.5 * r, x_mid.reshape(n3), dv.reshape(n3))
+                tm, wt = am_times[0], am_weights[0]
+                tm[0] = h
+                tm[1] = 0.0
+                tm[2] = -dt_prev
+                older = v_prev
+            its = state_velocity(x_mid, t + h, ca, membrane, stokes, second, mat, volume_correction,
+                                 velocity_work, warm)
+            if second is not None and its >= max_iterations:
+                status = GUARD
+                break
+            _adams_weights(h, tm, wt)
+            _pece_correct(x.reshape(n3), u.reshape(n3), v.reshape(n3), v_prev.reshape(n3),
+                          older.reshape(n3), wt, x_new.reshape(n3))
+            step_evaluations = 2
+            if _pece_oscillation(osc_big, osc_change, osc_count, dmax, vmax, osc_ratio):
+                status = GUARD
+                break
+            new_have_dv = True
         else:                    # AB2 (ab2_coefficients; AB2._advance) or AB3._advance3;
             if order == 3 and dt_prev2 > 0.0:     # then AB2._watch_oscillation
                 c0, c1, c2 = _ab3_weights(h, dt_prev, dt_prev2)
@@ -542,5 +594,9 @@ def advance_ab2(x, t, t_event, t_cross, t_stop, max_steps, rule, guard, hist, me
         W[:, :] = W_saved
         T[:] = T_saved
         counts[0] = counts[1]
+    if status == GUARD and order == 4:           # and ABM4's oscillation window
+        osc_big[:] = osc_saved[0]
+        osc_change[:] = osc_saved[1]
+        osc_count[:] = osc_saved[2]
     return (t, steps, h_last, status, dt_prev, have_dv, streak, evaluations, lands, dt_prev2, dt_prev3,
             crossed, t_old)

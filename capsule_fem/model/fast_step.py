@@ -18,7 +18,7 @@ first step after an observer's solve takes its velocity (``advance(..., v_first)
 Model.observed_state_velocity) instead of solving again, as the Python loop does.
 
 Where it applies (:func:`unsupported`; anything else runs today's Python loop): an elastic
-capsule (law skalak or neo-hookean, not a drop); ``time.scheme = "ab2"`` or ``"ab3"``, with the fixed rule
+capsule (law skalak or neo-hookean, not a drop); ``time.scheme = "ab2"``, ``"ab3"`` or ``"abm4"`` (ABM4: the fixed rule only, two evaluations a step), with the fixed rule
 or error control (``time.tolerance > 0``: v_n first, then the controller's step and the
 landing in equal steps, by the kernels that capsule_fem.stepping.control calls); the default direct formulation, the dense backend and the "vertex"
 single-layer rule, any viscosity ratio (:meth:`StokesSolver.compiled_single_layer` or
@@ -63,8 +63,8 @@ def unsupported(scene, model) -> str | None:
     """Why the compiled loop does not apply to this scene and model (None: it does)."""
     if model.is_drop:
         return "a drop (membrane.law = \"tension\")"
-    if scene.time.scheme not in ("ab2", "ab3"):
-        return f'time.scheme = "{scene.time.scheme}" (the compiled loop is AB2 or AB3)'
+    if scene.time.scheme not in ("ab2", "ab3", "abm4"):
+        return f'time.scheme = "{scene.time.scheme}" (the compiled loop is AB2, AB3 or ABM4)'
     if model.solver.compiled_single_layer() is None and model.solver.compiled_second_kind() is None:
         return ("a Stokes solver other than the direct formulation with the dense backend and the "
                 "vertex single-layer rule (another formulation, single-layer rule or backend)")
@@ -85,7 +85,7 @@ class CompiledLoop:
                      float(sc.bending_dt_factor), float(sc.max_dt), bool(model.volume_correction),
                      float(sc.tolerance), (float(control.SAFETY), float(control.GROW),
                                            float(control.SHRINK), float(control.START_FRACTION)),
-                     3 if sc.scheme == "ab3" else 2)
+                     {"ab3": 3, "abm4": 4}.get(sc.scheme, 2))
         self.limit_names = control.LIMIT_NAMES
         self._recent_size = control.AB3_MEDIAN_OF - 1   # AB3's controller: the recent |d3| kept
         self.limit_counts = np.zeros(len(control.LIMIT_NAMES), np.int64)
@@ -109,6 +109,8 @@ class CompiledLoop:
         # after advance: whether its last step passed t_cross, and that step's start
         self.crossed, self.x_old, self.t_old = False, self.work[10], 0.0
         self._no_first = np.zeros((n, 3))
+        from capsule_fem.stepping.integrators import ABM4_WINDOW
+        self._no_window = (np.zeros(ABM4_WINDOW), np.zeros(ABM4_WINDOW), np.zeros(1, np.int64))
         n3 = 3 * n
         # the warm start: rows, times, (rows in use, rows saved), guess, solution, saved copies
         self.warm = (np.zeros((3, n3)), np.zeros(3), np.zeros(2, np.int64), np.zeros(n3), np.zeros(n3),
@@ -169,7 +171,8 @@ class CompiledLoop:
             count[0] = len(d3_recent)
         hist = (vp, dvp, -1.0 if dt_prev is None else float(dt_prev), have_dv, int(streak),
                 vp2, -1.0 if dt_prev2 is None else float(dt_prev2), self.limit_counts,
-                vp3, -1.0 if dt_prev3 is None else float(dt_prev3), recent, count)
+                vp3, -1.0 if dt_prev3 is None else float(dt_prev3), recent, count,
+                *self._oscillation_window(integrator))
         (t_new, steps, h, status, dt_new, have_dv, streak, evals, lands, dt_new2, dt_new3, crossed,
          t_old) = self._kernels.advance_ab2(x, float(t), float(t_event), float(t_cross), float(t_stop), int(max_steps),
                                                      self.rule, self._guard, hist, self.membrane, self.stokes,
@@ -180,8 +183,14 @@ class CompiledLoop:
         self.crossed, self.t_old = bool(crossed) and steps > 0, float(t_old)
         if steps > 0 or v_prev is not None:
             older = {}
-            if dt_new3 > 0.0:      # AB3's controller only
+            if dt_new3 > 0.0:      # AB3's controller, ABM4's dense output
                 older = {"v_prev3": vp3, "dt_prev3": dt_new3}
+            if integrator.name == "abm4":   # the last step's corrector, for dense output
+                if steps == 0:
+                    older = {"v_prev3": integrator.v_prev3, "dt_prev3": integrator.dt_prev3,
+                             "v_star": integrator.v_star}
+                else:       # v* is left in u (None after Heun's step)
+                    older["v_star"] = self.work[1].copy() if dt_new2 > 0.0 else None
             if ab3:
                 older["d3_recent"] = recent[:count[0]].copy()
             integrator.set_loop_state(vp if dt_new > 0.0 else None, dt_new if dt_new > 0.0 else None,
@@ -189,6 +198,13 @@ class CompiledLoop:
                                       vp2 if dt_new2 > 0.0 else None, dt_new2 if dt_new2 > 0.0 else None,
                                       **older)
         return x, float(t_new), int(steps), float(h), bool(lands), status == self._kernels.GUARD
+
+    def _oscillation_window(self, integrator):
+        """ABM4's oscillation window, continued in place (zeros for the other schemes)."""
+        window = getattr(integrator, "oscillation_window", None)
+        if window is None:
+            window = self._no_window
+        return window
 
     def _first(self, v_first):
         if v_first is None:

@@ -178,13 +178,24 @@ class Model:
         self.restore_solver_state(saved)
         return f, u
 
-    def interpolated_observe(self, nodes, t: float = 0.0):
+    def interpolated_observe(self, nodes, t: float = 0.0, solve: bool = False):
         """(f_m / Ca, u) at nodes that are not a state of the trajectory (an interpolated
         diagnostics record), without a Stokes solve: f_m from the membrane at these nodes, u
         from the solver's kept solutions extrapolated to t (StokesSolver.extrapolated_velocity;
-        None at lambda = 1, where the particle stress does not need it).  Where the solver
+        None at lambda = 1, where the particle stress does not need it), or with ``solve``
+        from a solve at these nodes (ABM4's dense output: the extrapolated velocity does not
+        fit its membrane load there, docs/reports/performance.md section 17).  Where the solver
         keeps none at lambda != 1, the solve of :meth:`observe` instead.  The solver's warm
         start is left as it was."""
+        if self.viscosity_ratio != 1.0 and solve:
+            # a solve at these nodes, the trajectory's warm start and observation left alone
+            saved, obs = self.solver_state(), self._observed
+            f = self.membrane.force_density(nodes) / self.capillary_number
+            try:
+                return f, self.solver.velocity(nodes, f, t)
+            finally:
+                self.restore_solver_state(saved)
+                self._observed = obs
         if self.viscosity_ratio != 1.0:
             u = self.solver.extrapolated_velocity(nodes, t)
             if u is None:
@@ -300,7 +311,7 @@ class Model:
         membrane_ms = 0.05 * n / 162.0
         if self.volume_correction:
             lines.append("volume correction: on (spurious normal flux removed from the node velocity)")
-        evals = 2 if scheme == "rk2" else 1
+        evals = 2 if scheme in ("rk2", "abm4") else 1
         if measured_s is None:
             lines.append(f"time stepping: {scheme}, {evals} velocity evaluation(s) per step; expected "
                          f"~{evals * (stokes_ms + membrane_ms) + 0.1:.2g} ms per step "

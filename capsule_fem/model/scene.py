@@ -92,7 +92,7 @@ __all__ = ["SceneError", "Scene", "CapsuleSection", "MembraneSection", "FlowSect
 SHAPES = ("sphere", "prolate", "oblate")
 LAWS = ("skalak", "neo-hookean", "tension")
 FLOWS = ("simple-shear", "planar-extension")
-SCHEMES = ("ab2", "ab3", "rk2")
+SCHEMES = ("ab2", "ab3", "abm4", "rk2")
 
 # accuracy = "..." (top-level key): the defaults each preset sets, {section: {key: value}};
 # chosen from the measured speed-accuracy map (docs/reports/performance.md, section 5) and
@@ -472,12 +472,14 @@ class TimeSection(_Section):
         description="Time step factor: dt = dt_factor Ca l_min, with l_min the shortest edge "
                     "of the current mesh (in units of a); 0.02 is the paper's value.",
         json_schema_extra={"allowed": "a finite number in (0, 1e3]"})
-    scheme: Literal["ab2", "ab3", "rk2"] = Field(
+    scheme: Literal["ab2", "ab3", "abm4", "rk2"] = Field(
         "ab2",
         description="Time integrator: \"ab2\", variable-step second-order Adams-Bashforth (one "
                     "velocity evaluation per step); \"ab3\", third order (one evaluation, "
-                    "longer steps at a given accuracy, smaller stability caps); \"rk2\", "
-                    "Heun's method (two).")
+                    "longer steps at a given accuracy, smaller stability caps); \"abm4\", the "
+                    "fourth-order Adams-Bashforth-Moulton predictor-corrector (two evaluations, "
+                    "a stability interval 1.93x AB2's; the fixed rule only, Python loop); "
+                    "\"rk2\", Heun's method (two).")
     bending_dt_factor: float = Field(
         0.2,
         description="Cap from the bending stiffness: dt <= bending_dt_factor Ca l_min^3 / kB "
@@ -536,8 +538,10 @@ class TimeSection(_Section):
     def _tol(cls, v: float, info: ValidationInfo) -> float:
         v = _non_negative(v, note=" (0 = fixed rule)")
         if v > 0 and info.data.get("scheme", "ab2") not in ("ab2", "ab3"):
+            hint = (' (an accuracy preset sets a tolerance: under "abm4" give time.tolerance = 0 '
+                    'and a dt_factor)' if info.data["scheme"] == "abm4" else "")
             raise ValueError(f'> 0 needs scheme = "ab2" or "ab3" (the error estimates are those of '
-                             f'Adams-Bashforth), got scheme = "{info.data["scheme"]}"')
+                             f'Adams-Bashforth), got scheme = "{info.data["scheme"]}"{hint}')
         return v
 
     @field_validator("t_end", "dt_factor", "bending_dt_factor", "max_volume_change",
@@ -584,13 +588,14 @@ class OutputSection(_Section):
         json_schema_extra={"allowed": "a finite number > 0"})
     interpolate_diagnostics: bool = Field(
         False,
-        description="Under a tolerance (time.tolerance > 0), take each diagnostics record from "
-                    "the time step that passes its time (the Adams-Bashforth polynomial of that "
+        description="Under a tolerance (time.tolerance > 0), or with time.scheme = \"abm4\", "
+                    "take each diagnostics record from "
+                    "the time step that passes its time (the Adams polynomial of that "
                     "step at the record's time; at viscosity_ratio != 1 the velocity from the "
                     "extrapolated double-layer density), instead of landing a step on it: the "
                     "steps then do not depend on output.diagnostics_every. VTK frames, "
                     "checkpoints and time.t_end are still landed on (and a run's first step ends on a record it would pass).",
-        json_schema_extra={"allowed": "true | false (true needs time.tolerance > 0)"})
+        json_schema_extra={"allowed": "true | false (true needs time.tolerance > 0 or scheme \"abm4\")"})
     # left out of the dump at its default, so scenes that do not use it resolve as before
     LEFT_OUT_AT_DEFAULT = ("interpolate_diagnostics",)
 
@@ -696,11 +701,13 @@ def _check_record_counts(scene: "Scene", source: str) -> None:
 
 
 def _check_interpolation(scene: "Scene", source: str) -> None:
-    """output.interpolate_diagnostics needs the error controller's history (a tolerance)."""
-    if scene.output.interpolate_diagnostics and not scene.time.tolerance > 0:
+    """output.interpolate_diagnostics needs the error controller's history (a tolerance),
+    or ABM4, whose corrector gives it under the fixed rule."""
+    if (scene.output.interpolate_diagnostics and not scene.time.tolerance > 0
+            and scene.time.scheme != "abm4"):
         raise SceneError(f"{source}: output.interpolate_diagnostics: true needs time.tolerance > 0 "
-                         "(the fixed rule lands a step on every record); allowed: false, or set "
-                         "time.tolerance")
+                         "or time.scheme = \"abm4\" (the fixed rule of the Adams-Bashforth schemes "
+                         "lands a step on every record); allowed: false, or set time.tolerance")
 
 
 def _check_rest_analytic(scene: "Scene", source: str) -> None:

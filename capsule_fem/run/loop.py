@@ -120,9 +120,9 @@ class Segment:
         # the compiled inner loop, or None for the Python one (capsule_fem.model.fast_step)
         self.compiled = CompiledLoop.build(sc, model, self.guards, self.loop)
         self._chunk = 16      # steps per compiled call when no event comes first (adapted)
-        # output.interpolate_diagnostics: records from the steps' dense output (needs the
-        # error controller's history; the scene allows it only under a tolerance)
-        self.interpolate = bool(sc.output.interpolate_diagnostics) and self.tolerance > 0
+        # output.interpolate_diagnostics: records from the steps' dense output (the error
+        # controller's history, or ABM4's corrector: the scene allows it only there)
+        self.interpolate = bool(sc.output.interpolate_diagnostics)
         self._crossed = None  # (state, t) at the start of the last step, when it passed a record
         self._start_state()
         self._open_outputs()

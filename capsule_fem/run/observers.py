@@ -39,16 +39,17 @@ class Observer:
         raise NotImplementedError
 
 
-def diagnostics_record(model, scene, state, t: float, V0: float, interpolated: bool = False) -> dict:
+def diagnostics_record(model, scene, state, t: float, V0: float, interpolated: bool = False,
+                       solve: bool = False) -> dict:
     """One row of diagnostics.h5 at ``state`` (see capsule_fem.rundir.diagnostics for the
     datasets); ``_energy_total`` is for the energy guard and is not stored.  ``interpolated``:
     ``state`` is a step's dense output, not a state of the trajectory, and the velocity comes
-    from Model.interpolated_observe (no solve)."""
+    from Model.interpolated_observe (no solve, unless ``solve``: ABM4's dense output)."""
     from capsule_fem.post.shape import particle_stress, shape_measures
 
     tri = model.triangles
     nodes = model.nodes(state)
-    f, u = model.interpolated_observe(nodes, t) if interpolated else model.observe(nodes, t)
+    f, u = model.interpolated_observe(nodes, t, solve) if interpolated else model.observe(nodes, t)
     shape = shape_measures(nodes, tri)   # one gyration tensor for the four shape columns
     e = model.membrane.energy(nodes)
     e_shear = e.get("tension", e["shear"]) if model.is_drop else e["shear"]
@@ -107,7 +108,8 @@ class Diagnostics(Observer):
         stays the trajectory's (the step's end)."""
         if segment.model.is_drop:      # markers back onto the interpolated surface
             state = segment.model.project_markers(np.array(state))
-        rec = diagnostics_record(segment.model, segment.scene, state, t, segment.V0, interpolated=True)
+        rec = diagnostics_record(segment.model, segment.scene, state, t, segment.V0, interpolated=True,
+                                 solve=segment.integ.interpolated_records_solve)
         self._record(segment, rec, t, segment.t)
 
     def _record(self, segment, rec: dict, t: float, t_good: float) -> None:

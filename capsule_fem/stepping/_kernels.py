@@ -162,6 +162,75 @@ def ab3_advance(x, v, v_prev, v_prev2, c0, c1, c2, x_new, dv):
     return dmax, vmax
 
 
+# two-point Gauss-Legendre nodes on [0, 1] (weights 1/2): exact for the cubic Lagrange basis
+_G_LO = 0.5 - 0.5 / math.sqrt(3.0)
+_G_HI = 0.5 + 0.5 / math.sqrt(3.0)
+
+
+@njit(cache=True)
+def adams_weights(h, times, out):
+    """integrators.adams_weights: out[j] = the integral over [0, h] of the Lagrange basis
+    polynomial of times[j] through the distinct ``times`` (at most four, relative to t_n)."""
+    k = times.shape[0]
+    for j in range(k):
+        acc = 0.0
+        for g in (_G_LO, _G_HI):
+            s = g * h
+            basis = 0.5
+            for m in range(k):
+                if m != j:
+                    basis *= (s - times[m]) / (times[j] - times[m])
+            acc += basis
+        out[j] = h * acc
+
+
+@njit(cache=True)
+def pece_correct(x, v_star, v, v_prev, v_prev2, w, x_new):
+    """The Adams-Moulton corrector of integrators.ABM4 (flat arrays of one length): x_new = x +
+    (w[0] v* + ((w[1] v + w[2] v_prev) + w[3] v_prev2)), the last term only when w has four
+    weights (the three-point formula of the second step leaves it out)."""
+    if w.shape[0] == 4:
+        for i in range(x.shape[0]):
+            x_new[i] = x[i] + (w[0] * v_star[i] + ((w[1] * v[i] + w[2] * v_prev[i]) + w[3] * v_prev2[i]))
+    else:
+        for i in range(x.shape[0]):
+            x_new[i] = x[i] + (w[0] * v_star[i] + (w[1] * v[i] + w[2] * v_prev[i]))
+
+
+@njit(cache=True)
+def pece_oscillation(big, change, count, dmax, vmax, ratio):
+    """integrators.ABM4's oscillation guard, one step: the window (big (W,) 0/1, change (W,)
+    max|v_n - v_{n-1}|, oldest first, count[0] of them in use) takes this step's change; returns
+    True when the window is full, at least 60 % of it has a change > ratio max|v_n| and the
+    largest of its last five changes is at least half the largest of its first five (the
+    window is then emptied)."""
+    w = big.shape[0]
+    c = count[0]
+    if c == w:
+        for i in range(w - 1):
+            big[i] = big[i + 1]
+            change[i] = change[i + 1]
+        c = w - 1
+    big[c] = 1.0 if dmax > ratio * vmax else 0.0
+    change[c] = dmax
+    c += 1
+    count[0] = c
+    if c < w:
+        return False
+    nbig = 0.0
+    first = 0.0
+    last = 0.0
+    for i in range(w):
+        nbig += big[i]
+    for i in range(5):
+        first = max(first, change[i])
+        last = max(last, change[w - 5 + i])
+    if nbig >= 0.6 * w and last >= 0.5 * first:
+        count[0] = 0
+        return True
+    return False
+
+
 # ---------------------------------------------------------------------------------------
 # The error controller of capsule_fem.stepping.control, as kernels that the Python loop
 # (through control's functions) and the compiled loop (model.fast_step) both call, so the two

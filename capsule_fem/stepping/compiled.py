@@ -1,6 +1,6 @@
 """Public handles on the per-step kernels of this subpackage, for compiled inner loops built
 in higher layers (capsule_fem.model.fast_step): the guards' fused scan and its result codes,
-the AB2 and AB3 combinations, the oscillation guard's constants and the error controller's kernels
+the AB2, AB3 and ABM4 combinations, the oscillation guard's constants and the error controller's kernels
 (step proposal, landing, the second difference, AB3's median filter; the functions of :mod:`.control` call them).  The Python loop uses the same
 kernels (Guards.check, AB2._advance), so a compiled loop calling these does the same
 arithmetic."""
@@ -17,6 +17,9 @@ from ._kernels import (
            SHEAR,
            ab2_advance,
            ab3_advance,
+           adams_weights,
+           pece_correct,
+           pece_oscillation,
            ab3_weights,
            guard_scan,
            land_in_equal_steps,
@@ -42,6 +45,9 @@ __all__ = [
            "SHEAR",
            "ab2_advance",
            "ab3_advance",
+           "adams_weights",
+           "pece_correct",
+           "pece_oscillation",
            "ab3_weights",
            "guard_scan",
            "land_in_equal_steps",

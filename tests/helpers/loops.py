@@ -32,3 +32,22 @@ def same_checkpoint(a, b) -> tuple[dict, dict]:
     assert np.array_equal(ca["state"], cb["state"])
     assert (ca["t"], ca["step"], ca["dt"]) == (cb["t"], cb["step"], cb["dt"])
     return ca, cb
+
+
+def same_instability(sc, tmp_path, monkeypatch) -> str:
+    """Run ``sc`` in both loops (into tmp_path / "compiled" and / "python"), each of which must
+    stop with an InstabilityError; assert the two errors read the same and their
+    last_good.npz hold the same state, t and step; returns the error's text."""
+    import pytest
+
+    from capsule_fem.stepping.guards import InstabilityError
+    errors = {}
+    for loop in ("compiled", "python"):
+        with pytest.raises(InstabilityError) as ei:
+            run_in_loop(sc, tmp_path / loop, loop, monkeypatch)
+        errors[loop] = str(ei.value)
+    assert errors["compiled"] == errors["python"]
+    a = load_checkpoint(tmp_path / "compiled" / "last_good.npz")
+    b = load_checkpoint(tmp_path / "python" / "last_good.npz")
+    assert np.array_equal(a["state"], b["state"]) and (a["t"], a["step"]) == (b["t"], b["step"])
+    return errors["python"]
