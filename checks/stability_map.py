@@ -254,7 +254,7 @@ def main(argv=None):
     ap.add_argument("--runs", default="runs/checks/stab")
     ap.add_argument("--viscosity-ratio", type=float, default=1.0,
                     help="lambda of every trial (default 1, the base case)")
-    ap.add_argument("--scheme", choices=("ab2", "ab3"), default="ab2",
+    ap.add_argument("--scheme", choices=("ab2", "ab3", "abm4"), default="ab2",
                     help="time.scheme of every trial (default ab2)")
     args = ap.parse_args(argv)
     SCHEME[0] = args.scheme
