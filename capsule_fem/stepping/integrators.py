@@ -529,7 +529,8 @@ class ABM4(AB2):
         return True      # the predictor and the corrector need v_{n-2}
 
     def step(self, f, x, t, dt):
-        v = self._velocity(f, x, t)
+        # (the same array when f returns one already: the kernels below take flat views)
+        v = np.ascontiguousarray(self._velocity(f, x, t), dtype=np.float64)
         vp, vp2 = self.v_prev, self.v_prev2
         if vp is None:
             k2 = f(x + dt * v, t + dt)
