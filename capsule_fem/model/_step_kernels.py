@@ -28,7 +28,7 @@ _DEPENDENCIES = tuple(os.path.join(_PACKAGE, *p.split("/")) for p in (
     "model/_step_kernels.py", "model/_kernels.py", "membrane/_kernels.py", "membrane/_serial_kernels.py",
     "stokes/_kernels.py", "stokes/flows.py", "stepping/_kernels.py", "mesh/primitives.py"))
 _LOOP_FUNCTIONS = ("state_velocity", "_unit_normals", "advance_ab2", "_warm_guess", "_warm_remember",
-                   "_assemble", "_second_kind_velocity", "_rhs_single_layer")
+                   "_assemble", "_second_kind_velocity", "_rhs_single_layer", "_ab_step")
 
 
 def _dependency_stamp():
@@ -210,6 +210,23 @@ def _assemble(x, a, mat):
     if mat is not None:           # the dense double-layer matrix (the pair weights: GMRES
         if mat.shape[0] == 3 * x.shape[0]:   # fills them; None: matrix-free)
             _stresslet_matrix(x, a, mat)
+
+
+@njit(cache=True, error_model="numpy")
+def _ab_step(third, x, v, v_prev, v_prev2, h, dt_prev, dt_prev2, out, dv):
+    """AB3._advance3 (``third``) or AB2._advance (ab2_coefficients) of the step h into out, with
+    dv = v - v_prev ((N, 3) arrays); returns (max |dv|, max |v|).  The AB step of AB2 and AB3,
+    and ABM4's predictor."""
+    n3 = 3 * x.shape[0]
+    if third:
+        c0, c1, c2 = _ab3_weights(h, dt_prev, dt_prev2)
+        return _ab3_advance(x.reshape(n3), v.reshape(n3), v_prev.reshape(n3), v_prev2.reshape(n3),
+                            c0, c1, c2, out.reshape(n3), dv.reshape(n3))
+    r = h / dt_prev
+    b0 = 1.0 + 0.5 * r
+    b1 = -0.5 * r
+    return _ab2_advance(x.reshape(n3), v.reshape(n3), v_prev.reshape(n3), h, b0, b1,
+                        out.reshape(n3), dv.reshape(n3))
 
 
 @njit(cache=True, error_model="numpy")
@@ -472,26 +489,16 @@ def advance_ab2(x, t, t_event, t_cross, t_stop, max_steps, rule, guard, hist, me
                     x_new[i, k] = x[i, k] + hh * (v[i, k] + u[i, k])
             step_evaluations = 2
         elif order == 4:         # ABM4.step: AB2 / AB3 predicts into x_mid, v* into u, AM corrects
-            if dt_prev2 > 0.0:
-                c0, c1, c2 = _ab3_weights(h, dt_prev, dt_prev2)
-                dmax, vmax = _ab3_advance(x.reshape(n3), v.reshape(n3), v_prev.reshape(n3),
-                                          v_prev2.reshape(n3), c0, c1, c2, x_mid.reshape(n3),
-                                          dv.reshape(n3))
-                tm, wt = am_times[1], am_weights[1]
-                tm[0] = h
-                tm[1] = 0.0
-                tm[2] = -dt_prev
+            third = dt_prev2 > 0.0
+            dmax, vmax = _ab_step(third, x, v, v_prev, v_prev2, h, dt_prev, dt_prev2, x_mid, dv)
+            tm, wt = am_times[1 if third else 0], am_weights[1 if third else 0]
+            tm[0] = h
+            tm[1] = 0.0
+            tm[2] = -dt_prev
+            older = v_prev
+            if third:
                 tm[3] = -dt_prev - dt_prev2
                 older = v_prev2
-            else:
-                r = h / dt_prev
-                dmax, vmax = _ab2_advance(x.reshape(n3), v.reshape(n3), v_prev.reshape(n3), h,
-                                          1.0 + 0.5 * r, -0.5 * r, x_mid.reshape(n3), dv.reshape(n3))
-                tm, wt = am_times[0], am_weights[0]
-                tm[0] = h
-                tm[1] = 0.0
-                tm[2] = -dt_prev
-                older = v_prev
             its = state_velocity(x_mid, t + h, ca, membrane, stokes, second, mat, volume_correction,
                                  velocity_work, warm)
             if second is not None and its >= max_iterations:
@@ -506,17 +513,8 @@ def advance_ab2(x, t, t_event, t_cross, t_stop, max_steps, rule, guard, hist, me
                 break
             new_have_dv = True
         else:                    # AB2 (ab2_coefficients; AB2._advance) or AB3._advance3;
-            if order == 3 and dt_prev2 > 0.0:     # then AB2._watch_oscillation
-                c0, c1, c2 = _ab3_weights(h, dt_prev, dt_prev2)
-                dmax, vmax = _ab3_advance(x.reshape(n3), v.reshape(n3), v_prev.reshape(n3),
-                                          v_prev2.reshape(n3), c0, c1, c2, x_new.reshape(n3),
-                                          dv.reshape(n3))
-            else:
-                r = h / dt_prev
-                b0 = 1.0 + 0.5 * r
-                b1 = -0.5 * r
-                dmax, vmax = _ab2_advance(x.reshape(n3), v.reshape(n3), v_prev.reshape(n3), h, b0,
-                                          b1, x_new.reshape(n3), dv.reshape(n3))
+            dmax, vmax = _ab_step(order == 3 and dt_prev2 > 0.0, x, v, v_prev, v_prev2, h, dt_prev,
+                                  dt_prev2, x_new, dv)        # then AB2._watch_oscillation
             step_evaluations = 1
             if have_dv:
                 big = dmax > osc_ratio * vmax

@@ -190,9 +190,8 @@ class Model:
         if self.viscosity_ratio != 1.0 and solve:
             # a solve at these nodes, the trajectory's warm start and observation left alone
             saved, obs = self.solver_state(), self._observed
-            f = self.membrane.force_density(nodes) / self.capillary_number
             try:
-                return f, self.solver.velocity(nodes, f, t)
+                return self.load_and_velocity(nodes, t)
             finally:
                 self.restore_solver_state(saved)
                 self._observed = obs
