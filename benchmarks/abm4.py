@@ -15,8 +15,8 @@ in degrees for theta_bar: accuracy.error_of), the Richardson extrapolation of
 AB2 at two small dt_factor stored in benchmarks/error_control_ab3_results.json (section 13 of
 docs/reports/performance.md; read, not rerun).  Printed per run: steps, velocity evaluations
 (abm4: two per step), the ratio of the fixed rule's evaluations to the run's, the dt error
-and its ratio to the fixed rule's, and the wall seconds (the Python loop for abm4, the
-compiled loop for the fixed rule: not comparable).  The "match" line names the largest
+and its ratio to the fixed rule's, and the wall seconds (both in the compiled loop).  The
+error-controlled abm4 is measured by benchmarks/error_control.py --scheme=abm4.  The "match" line names the largest
 dt_factor whose dt error is at most the fixed rule's.  Step counts are deterministic.
 """
 from __future__ import annotations

@@ -3,7 +3,7 @@
     NUMBA_NUM_THREADS=1 nice -n 10 .venv/bin/python benchmarks/error_control.py \
         [--cases=taylor,theta_bar,jeffery] [--tol-taylor=3e-6,1e-6,5e-7] [--tol-theta_bar=...] \
         [--tol-jeffery=...] [--results=benchmarks/error_control_results.json] [--work=/tmp/capsule_ec] \
-        [--scheme=ab2|ab3]
+        [--scheme=ab2|ab3|abm4]
 
 The cases, scenes and observables are those of benchmarks/accuracy.py (level 2): (a) taylor
 (steady Taylor deformation of a sphere, Ca 0.1, t_end 4), (c) theta_bar (theta_bar(100) of the
@@ -18,8 +18,9 @@ dt-converged value) and the total error (against the converged reference of
 benchmarks/accuracy_results.json, which was measured on an older code version and is only
 the spatial part's yardstick), CPU and wall seconds, the load average, and what set the
 steps.  The "match" line names the largest tolerance run whose dt error is at most the
-fixed rule's, and its step ratio.  Step counts are deterministic; CPU and wall seconds depend
-on the machine's load.
+fixed rule's, and its step ratio.  Velocity evaluations are printed too (ABM4 takes two a
+step, the fixed rule one), with the ratio of the fixed-0.02 evaluations to the run's.  Step
+counts are deterministic; CPU and wall seconds depend on the machine's load.
 """
 from __future__ import annotations
 
@@ -59,6 +60,7 @@ def run_one(metric: str, work: Path, dt_factor: float | None = None, tol: float 
     rec = {"metric": metric, "rule": rule, "scheme": scene.time.scheme,
            "tolerance": tol, "dt_factor": scene.time.dt_factor,
            "bending_dt_factor": scene.time.bending_dt_factor, "steps": int(s["steps"]),
+           "evaluations": int(s["velocity_evaluations_this_segment"]),
            "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - w0,
            "load": [la0, os.getloadavg()[0]], "step_limits": s.get("step_limits"),
            "finished_utc": time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime())}
@@ -92,24 +94,33 @@ def report(results: dict) -> None:
         fixed = runs[f"df{FIXED:g}"]
         print(f"\n## {metric}: dt-converged {c['dt_converged']:.9g} ({c['dt_converged_how']}); "
               f"reference {c['reference']} ({c['reference_how']})")
-        print(f"| rule | caps (dt_factor, bending) | steps | steps ratio (fixed 0.02 / this) | value | "
+        print(f"| rule | caps (dt_factor, bending) | steps | steps ratio (fixed 0.02 / this) | "
+              f"evaluations ratio | value | "
               f"dt error ({unit[metric]}) | error vs reference ({unit[metric]}) | CPU s | wall s | load | what set the steps |")
-        print("|--|--|--:|--:|--:|--:|--:|--:|--:|--|--|")
+        print("|--|--|--:|--:|--:|--:|--:|--:|--:|--:|--|--|")
         order = sorted(runs.values(), key=lambda r: (r["tolerance"] is not None, -(r["tolerance"] or 0),
                                                       r["dt_factor"]))
         for r in order:
             err = f"{r['error']:.3e}" if r["error"] is not None else "-"
             lim = ", ".join(f"{k} {v}" for k, v in (r["step_limits"] or {}).items()) or "fixed rule"
             print(f"| {r['rule']} | {r['dt_factor']:g}, {r['bending_dt_factor']:g} | {r['steps']} | "
-                  f"{fixed['steps'] / r['steps']:.2f} | {r['value']:.9g} | {r['dt_error']:.2e} | {err} | "
+                  f"{fixed['steps'] / r['steps']:.2f} | {_evaluation_ratio(fixed, r)} | {r['value']:.9g} | {r['dt_error']:.2e} | {err} | "
                   f"{r['cpu_s']:.1f} | {r['wall_s']:.1f} | {r['load'][0]:.1f}-{r['load'][1]:.1f} | {lim} |")
         ok = [r for r in runs.values() if r["tolerance"] is not None and r["dt_error"] <= fixed["dt_error"]]
         if ok:
             best = max(ok, key=lambda r: r["tolerance"])
             print(f"match: tolerance {best['tolerance']:g} has dt error {best['dt_error']:.2e} <= the fixed "
-                  f"rule's {fixed['dt_error']:.2e} with {fixed['steps'] / best['steps']:.2f}x fewer steps")
+                  f"rule's {fixed['dt_error']:.2e} with {fixed['steps'] / best['steps']:.2f}x fewer steps "
+                  f"({_evaluation_ratio(fixed, best)}x fewer velocity evaluations)")
         else:
             print(f"match: no tolerance run reached the fixed rule's dt error {fixed['dt_error']:.2e}")
+
+
+def _evaluation_ratio(fixed: dict, r: dict) -> str:
+    """fixed-0.02 evaluations / this run's (results written before they were counted: "-")."""
+    if "evaluations" not in fixed or "evaluations" not in r:
+        return "-"
+    return f"{fixed['evaluations'] / r['evaluations']:.2f}"
 
 
 def main(argv=None) -> None:
@@ -120,7 +131,7 @@ def main(argv=None) -> None:
     ap.add_argument("--results", default=str(ROOT / "benchmarks/error_control_results.json"))
     ap.add_argument("--work", default="/tmp/capsule_ec")
     ap.add_argument("--report-only", action="store_true")
-    ap.add_argument("--scheme", choices=("ab2", "ab3"), default="ab2",
+    ap.add_argument("--scheme", choices=("ab2", "ab3", "abm4"), default="ab2",
                     help="time.scheme of the tolerance runs (the fixed-rule runs are AB2)")
     a = ap.parse_args(argv)
     if os.environ.get("NUMBA_NUM_THREADS") != "1":

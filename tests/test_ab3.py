@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from helpers import ode
+from helpers.caps import cap_bound_run
 from helpers.convergence import assert_order
 from helpers.crash import assert_same_diagnostics, crash_then_resume
 
@@ -291,20 +292,8 @@ def test_resume_of_ab3_with_tolerance_is_bit_identical(fine_and_reference, tmp_p
 
 
 def _ab3_cap_bound_run(tmp_path, name, **time):
-    """AR 2, level 2, Ca 0.2, kB 0, lambda 1, AB3 under a tolerance so loose that the shear cap
-    sets the steps: 600 rest-shape steps (checks/stability_map.py's trial)."""
-    from capsule_fem.mesh.shapes import spheroid
-    from capsule_fem.mesh.topology import shortest_edge
-    mesh = spheroid(2.0, 2)
-    l_min = shortest_edge(mesh.points, mesh.triangles)
-    base = {"capsule": {**SMALL["capsule"], "mesh_level": 2},
-            "membrane": {"law": "skalak", "bending_modulus": 0.0},
-            "flow": SMALL["flow"], "output": {"vtk_every": 0.0, "checkpoint_every": 0.0},
-            "time": {"scheme": "ab3", "tolerance": 1.0, **time}}
-    dt = parse_scene(base).time.dt_factor * 0.2 * l_min
-    base["time"]["t_end"] = 600 * dt
-    base["output"]["diagnostics_every"] = 60 * dt
-    return run(parse_scene(base), tmp_path / name, quiet=True)
+    """AB3 in the shear-cap-bound trial of tests/helpers/caps.py."""
+    return cap_bound_run(tmp_path / name, "ab3", SMALL["capsule"], SMALL["flow"], **time)
 
 
 def test_ab3_needs_its_smaller_cap(tmp_path):

@@ -153,15 +153,12 @@ def _scene(output=None, flow=None, **time):
 
 def test_scene_key_and_what_it_does_not_take():
     assert isinstance(make_integrator("abm4"), ABM4)
-    with pytest.raises(ValueError, match="tolerance"):
-        make_integrator("abm4", error_control=True)
-    with pytest.raises(SceneError, match="ab2"):
-        _scene(tolerance=1e-5)
+    assert make_integrator("abm4", error_control=True).error_control  # tests/test_abm4_control.py
+    with pytest.raises(SceneError, match="abm4"):
+        parse_scene({"time": {"scheme": "rk2", "tolerance": 1e-5}})
     data = {k: dict(v) for k, v in SMALL.items()}
-    data["accuracy"] = "draft"        # a preset sets a tolerance: the error says what to do
-    with pytest.raises(SceneError, match="time.tolerance = 0 and a dt_factor"):
-        parse_scene(data)
-    data["time"]["tolerance"] = 0.0
+    data["time"]["tolerance"] = 0.0   # a preset's tolerance is off: the fixed rule under a preset
+    data["accuracy"] = "draft"
     assert parse_scene(data).time.scheme == "abm4"
     scene = _scene()
     assert unsupported(scene, build_model(scene)) is None    # the compiled loop runs it

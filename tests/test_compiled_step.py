@@ -57,9 +57,14 @@ def _same_run(a, b):
     {"time__scheme": "abm4", "time__dt_factor": 0.1, "flow__viscosity_ratio": 5.0},
     {"time__scheme": "abm4", "time__dt_factor": 0.1, "flow__viscosity_ratio": 5.0,
      "output__interpolate_diagnostics": True},              # ABM4's dense output, record solves
+    {"time__scheme": "abm4", "time__tolerance": 1e-6},      # ABM4's controller and caps
+    {"time__scheme": "abm4", "time__tolerance": 1e-6, "flow__viscosity_ratio": 5.0},
+    {"time__scheme": "abm4", "time__tolerance": 1e-6, "flow__viscosity_ratio": 5.0,
+     "output__interpolate_diagnostics": True},
 ], ids=["default", "neo-hookean-no-correction", "max_dt-no-bending", "lambda5", "lambda0.2-no-correction",
         "tolerance", "tolerance-lambda5", "ab3", "ab3-tolerance", "ab3-tolerance-lambda5", "abm4",
-        "abm4-lambda5", "abm4-interpolated-lambda5"])
+        "abm4-lambda5", "abm4-interpolated-lambda5", "abm4-tolerance", "abm4-tolerance-lambda5",
+        "abm4-tolerance-interpolated-lambda5"])
 def test_compiled_loop_equals_python_loop_bitwise(over, tmp_path, monkeypatch):
     sc = _scene(**over)
     sa = run_in_loop(sc, tmp_path / "compiled", "compiled", monkeypatch)

@@ -29,6 +29,10 @@ DOCUMENTED = {"draft": (2, 1e-5), "paper": (2, 1e-6), "converged": (3, 1e-6)}
 # the same presets in a scene with time.scheme = "ab3" (third order: the same accuracy at a
 # looser tolerance; docs/reports/performance.md section 14, docs/guide/speed-and-accuracy.md)
 DOCUMENTED_AB3 = {"draft": (2, 1e-4), "paper": (2, 1e-5), "converged": (3, 1e-5)}
+# and with "abm4" (fourth order: 1e-4 gives time errors 0.006-0.03x the fixed rule's on the
+# speed-accuracy cases; docs/reports/performance.md section 18)
+DOCUMENTED_ABM4 = {"draft": (2, 1e-3), "paper": (2, 1e-4), "converged": (3, 1e-5)}
+DOCUMENTED_BY_SCHEME = {"ab3": DOCUMENTED_AB3, "abm4": DOCUMENTED_ABM4}
 CAPS = (0.08, 0.4)   # (dt_factor, bending_dt_factor) under a tolerance
 
 
@@ -47,21 +51,24 @@ def test_preset_resolves_to_documented_values(name):
                        ("time", "bending_dt_factor"), ("output", "interpolate_diagnostics")}
 
 
-@pytest.mark.parametrize("name", sorted(DOCUMENTED_AB3))
-def test_ab3_preset_resolves_to_its_documented_tolerance(name):
-    s = parse_scene({"accuracy": name, "time": {"scheme": "ab3"}})
-    assert (s.time.scheme, s.capsule.mesh_level, s.time.tolerance) == ("ab3", *DOCUMENTED_AB3[name])
-    # the caps are AB3's own under a tolerance (AB2's times 6/11), as without a preset
-    plain = parse_scene({"time": {"scheme": "ab3", "tolerance": DOCUMENTED_AB3[name][1]}})
+@pytest.mark.parametrize("scheme,name", [(sc, n) for sc in sorted(DOCUMENTED_BY_SCHEME)
+                                         for n in sorted(DOCUMENTED)])
+def test_scheme_preset_resolves_to_its_documented_tolerance(scheme, name):
+    level, tol = DOCUMENTED_BY_SCHEME[scheme][name]
+    s = parse_scene({"accuracy": name, "time": {"scheme": scheme}})
+    assert (s.time.scheme, s.capsule.mesh_level, s.time.tolerance) == (scheme, level, tol)
+    # the caps are the scheme's own under a tolerance (AB2's times 6/11 or 1.67), as without a
+    # preset
+    plain = parse_scene({"time": {"scheme": scheme, "tolerance": tol}})
     assert (s.time.dt_factor, s.time.bending_dt_factor) == (plain.time.dt_factor, plain.time.bending_dt_factor)
     # nothing else moves: the scene equals the same keys written out without a preset
-    written = parse_scene({"capsule": {"mesh_level": DOCUMENTED_AB3[name][0]},
-                           "time": {"scheme": "ab3", "tolerance": DOCUMENTED_AB3[name][1]},
+    written = parse_scene({"capsule": {"mesh_level": level},
+                           "time": {"scheme": scheme, "tolerance": tol},
                            "output": {"interpolate_diagnostics": True}})
     assert scene_to_dict(s) == scene_to_dict(written)
     # an explicit tolerance still wins, and the resolved value is what the TOML keeps
-    assert parse_scene({"accuracy": name, "time": {"scheme": "ab3", "tolerance": 1e-6}}).time.tolerance == 1e-6
-    assert tomllib.loads(scene_to_toml(s))["time"]["tolerance"] == DOCUMENTED_AB3[name][1]
+    assert parse_scene({"accuracy": name, "time": {"scheme": scheme, "tolerance": 1e-6}}).time.tolerance == 1e-6
+    assert tomllib.loads(scene_to_toml(s))["time"]["tolerance"] == tol
 
 
 def test_scheme_chosen_by_set_picks_its_preset_tolerance(tmp_path):
@@ -69,6 +76,7 @@ def test_scheme_chosen_by_set_picks_its_preset_tolerance(tmp_path):
     p.write_text('accuracy = "paper"\n[time]\nt_end = 1.0\n')
     assert load_scene(p).time.tolerance == DOCUMENTED["paper"][1]
     assert load_scene(p, overrides=['time.scheme="ab3"']).time.tolerance == DOCUMENTED_AB3["paper"][1]
+    assert load_scene(p, overrides=['time.scheme="abm4"']).time.tolerance == DOCUMENTED_ABM4["paper"][1]
 
 
 def test_absent_preset_is_todays_behaviour():

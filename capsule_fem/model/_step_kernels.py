@@ -104,10 +104,13 @@ from capsule_fem.stepping.compiled import (
     ab3_weights as _ab3_weights,
 )
 from capsule_fem.stepping.compiled import (
-    propose_step3 as _propose_step3,
+    third_difference_rows as _third_difference_rows,
 )
 from capsule_fem.stepping.compiled import (
-    third_difference_rows as _third_difference_rows,
+    fourth_difference_rows as _fourth_difference_rows,
+)
+from capsule_fem.stepping.compiled import (
+    propose_step_high as _propose_step_high,
 )
 from capsule_fem.stepping.compiled import (
     adams_weights as _adams_weights,
@@ -347,14 +350,16 @@ def advance_ab2(x, t, t_event, t_cross, t_stop, max_steps, rule, guard, hist, me
     x (N, 3): the state, advanced in place.  rule: (Ca, dt_factor, kB, bending_dt_factor,
     max_dt, volume_correction, tolerance, (safety, grow, shrink, start_fraction), order), the
     time_step rule, the model, the controller and the scheme (order 2: AB2; 3: AB3, whose
-    second step is AB2's, with the order-3 controller).  guard: (tri, edges, V0,
+    second step is AB2's, with the order-3 controller; 4: ABM4, with the order-4 controller).  guard: (tri, edges, V0,
     A0, max_volume_change, max_area_change, oscillation_ratio, oscillation_steps, n_old,
     n_new, vn, res), Guards.check and the AB2 oscillation guard.  hist: (v_prev, dv_prev,
     dt_prev, have_dv_prev, streak, v_prev2, dt_prev2, limit_counts, v_prev3, dt_prev3, recent,
     recent_count): the history (arrays in/out; v_prev2, dt_prev2 (<= 0: none) under AB3 or a tolerance, v_prev3,
-    dt_prev3 under AB3 with a tolerance), the count of the steps each limit set
-    (control.LIMIT_NAMES order; added to), and AB3's recent |d3| (newest first) with the count
-    in use (a (1,) int array), in/out: its controller sees their median with this step's.
+    dt_prev3 under AB3 with a tolerance, and under ABM4), the count of the steps each limit set
+    (control.LIMIT_NAMES order; added to), and AB3's recent |d3| (ABM4's |d4|; newest first)
+    with the count in use (a (1,) int array), in/out: its controller sees their median with
+    this step's; then ABM4's oscillation window (big, change, count) and, under ABM4 with a
+    tolerance, v_prev4 with dt_prev4 in a (1,) array (<= 0: none), in/out.
     work: (f, u, s, uinf, area, rhs, x_new, x_mid, dv, v, x_old) (N, 3) scratch.  ``dt_prev`` <= 0 means no history (the first step is Heun's).  first:
     (have, v (N, 3)): with ``have``, v is v_n of the first step, already evaluated at (x, t)
     (by an observer: Model.observed_state_velocity) with the warm start advanced past its
@@ -374,14 +379,15 @@ def advance_ab2(x, t, t_event, t_cross, t_stop, max_steps, rule, guard, hist, me
     safety, grow, shrink, start_fraction = controller
     tri, edges, V0, A0, max_dv, max_da, osc_ratio, osc_steps, n_old, n_new, vn, res = guard
     (v_prev, dv_prev, dt_prev, have_dv, streak, v_prev2, dt_prev2, limit_counts, v_prev3, dt_prev3,
-     recent, recent_count, osc_big, osc_change, osc_count) = hist
+     recent, recent_count, osc_big, osc_change, osc_count, v_prev4, dt_prev4) = hist
     keep2 = tolerance > 0.0 or order >= 3     # v_prev2 kept (the controller's, AB3's, ABM4's)
     # ABM4's oscillation window as it was before the step under way (put back if not taken)
     osc_saved = (osc_big.copy(), osc_change.copy(), osc_count.copy())
     am_times = (np.empty(3), np.empty(4))
     am_weights = (np.empty(3), np.empty(4))
     keep3 = (tolerance > 0.0 and order == 3) or order == 4   # v_prev3 kept (AB3's controller,
-    # ABM4's dense output)
+    # ABM4's dense output and controller)
+    keep4 = tolerance > 0.0 and order == 4                    # v_prev4 kept (ABM4's controller)
     f, u, s, uinf, area, rhs, x_new, x_mid, dv, v, x_old = work
     crossed = False
     t_old = t
@@ -442,17 +448,25 @@ def advance_ab2(x, t, t_event, t_cross, t_stop, max_steps, rule, guard, hist, me
                 v[i, 1] = u[i, 1]
                 v[i, 2] = u[i, 2]
         code = cap_code
-        have_d3 = False
-        d3_norm = 0.0
-        if tolerance > 0.0 and order == 3:   # AB3.propose, then land_in_equal_steps
-            have_d3 = dt_prev3 > 0.0
-            d3_used = 0.0
-            if have_d3:
-                d3_norm = _third_difference_rows(v, v_prev, v_prev2, v_prev3, dt_prev, dt_prev2,
-                                                 dt_prev3)
-                d3_used = _median_with(recent, recent_count[0], d3_norm)
-            h_proposed, code = _propose_step3(dt, cap_code, d3_used, have_d3, dt_prev, dt_prev2,
-                                              tolerance, safety, grow, shrink, start_fraction)
+        have_dk = False       # AB3's |d3| or ABM4's |d4| for the recent list, once taken
+        dk_norm = 0.0
+        if tolerance > 0.0 and order >= 3:   # AB3.propose / ABM4.propose, land_in_equal_steps
+            dk_used = 0.0
+            if order == 4:
+                have_dk = dt_prev4[0] > 0.0
+                if have_dk:
+                    dk_norm = _fourth_difference_rows(v, v_prev, v_prev2, v_prev3, v_prev4, dt_prev,
+                                                      dt_prev2, dt_prev3, dt_prev4[0])
+            else:
+                have_dk = dt_prev3 > 0.0
+                if have_dk:
+                    dk_norm = _third_difference_rows(v, v_prev, v_prev2, v_prev3, dt_prev, dt_prev2,
+                                                     dt_prev3)
+            if have_dk:
+                dk_used = _median_with(recent, recent_count[0], dk_norm)
+            h_proposed, code = _propose_step_high(order, dt, cap_code, dk_used, have_dk, dt_prev,
+                                                  dt_prev2, tolerance, safety, grow, shrink,
+                                                  start_fraction)
             h, step_lands = _land_in_equal_steps(t, h_proposed, t_event)
         elif tolerance > 0.0:    # propose_step, then land_in_equal_steps
             have_d2 = dt_prev2 > 0.0
@@ -543,14 +557,18 @@ def advance_ab2(x, t, t_event, t_cross, t_stop, max_steps, rule, guard, hist, me
         if abs(vol / V0 - 1.0) > max_dv or abs(ar / A0 - 1.0) > max_da:
             status = GUARD
             break
-        # accept: the state, t, the history (v_prev3 = v_prev2, then v_prev2 = v_prev where
-        # kept), the limit that set the step
+        # accept: the state, t, the history (v_prev4 = v_prev3, v_prev3 = v_prev2, then
+        # v_prev2 = v_prev where kept), the limit that set the step
+        if keep4:
+            if dt_prev3 > 0.0:
+                v_prev4[:, :] = v_prev3
+            dt_prev4[0] = dt_prev3
         if keep3:
             if dt_prev2 > 0.0:
                 v_prev3[:, :] = v_prev2
             dt_prev3 = dt_prev2
-            if have_d3:
-                recent_count[0] = _push_recent(recent, recent_count[0], d3_norm)
+            if have_dk:
+                recent_count[0] = _push_recent(recent, recent_count[0], dk_norm)
         if keep2:
             if dt_prev > 0.0:
                 v_prev2[:, :] = v_prev

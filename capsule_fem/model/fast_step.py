@@ -1,4 +1,4 @@
-"""The compiled inner loop: AB2 (or AB3) steps of an elastic capsule, from t to the next
+"""The compiled inner loop: AB2, AB3 or ABM4 steps of an elastic capsule, from t to the next
 observer / checkpoint / progress event, in one Numba call.
 
 What runs compiled (`capsule_fem.model._step_kernels.advance_ab2`), per step, exactly as the
@@ -18,7 +18,7 @@ first step after an observer's solve takes its velocity (``advance(..., v_first)
 Model.observed_state_velocity) instead of solving again, as the Python loop does.
 
 Where it applies (:func:`unsupported`; anything else runs today's Python loop): an elastic
-capsule (law skalak or neo-hookean, not a drop); ``time.scheme = "ab2"``, ``"ab3"`` or ``"abm4"`` (ABM4: the fixed rule only, two evaluations a step), with the fixed rule
+capsule (law skalak or neo-hookean, not a drop); ``time.scheme = "ab2"``, ``"ab3"`` or ``"abm4"`` (ABM4: two evaluations a step), with the fixed rule
 or error control (``time.tolerance > 0``: v_n first, then the controller's step and the
 landing in equal steps, by the kernels that capsule_fem.stepping.control calls); the default direct formulation, the dense backend and the "vertex"
 single-layer rule, any viscosity ratio (:meth:`StokesSolver.compiled_single_layer` or
@@ -87,7 +87,8 @@ class CompiledLoop:
                                            float(control.SHRINK), float(control.START_FRACTION)),
                      {"ab3": 3, "abm4": 4}.get(sc.scheme, 2))
         self.limit_names = control.LIMIT_NAMES
-        self._recent_size = control.AB3_MEDIAN_OF - 1   # AB3's controller: the recent |d3| kept
+        # the recent |d3| (AB3's controller) or |d4| (ABM4's) kept
+        self._recent_size = (control.ABM4_MEDIAN_OF if sc.scheme == "abm4" else control.AB3_MEDIAN_OF) - 1
         self.limit_counts = np.zeros(len(control.LIMIT_NAMES), np.int64)
         from capsule_fem.stepping.compiled import OSCILLATION_RATIO, OSCILLATION_STEPS
         m = tri.shape[0]
@@ -152,8 +153,11 @@ class CompiledLoop:
         array, overwritten by the next call) at :attr:`t_old`."""
         self.crossed = False
         v_prev, dt_prev, dv_prev, streak, v_prev2, dt_prev2, *older = integrator.loop_state()
-        ab3 = bool(older)
-        v_prev3, dt_prev3, d3_recent = older if ab3 else (None, None, None)
+        # the error controllers' history: AB3's (v_prev3, dt_prev3, d3_recent), ABM4's with
+        # (v_prev4, dt_prev4) after d4_recent
+        controlled = bool(older)
+        v_prev3, dt_prev3, d_recent = older[:3] if controlled else (None, None, None)
+        v_prev4, dt_prev4 = older[3:5] if len(older) > 3 else (None, None)
         n = self.n
         if self.second is not None and not self._load_warm_start():
             return np.array(state), float(t), 0, 0.0, False, True   # a legacy warm start
@@ -163,16 +167,18 @@ class CompiledLoop:
         dvp = np.array(dv_prev, dtype=np.float64, order="C") if have_dv else np.zeros((n, 3))
         vp2 = np.zeros((n, 3)) if v_prev2 is None else np.array(v_prev2, dtype=np.float64, order="C")
         vp3 = np.zeros((n, 3)) if v_prev3 is None else np.array(v_prev3, dtype=np.float64, order="C")
+        vp4 = np.zeros((n, 3)) if v_prev4 is None else np.array(v_prev4, dtype=np.float64, order="C")
+        dt4 = np.array([-1.0 if dt_prev4 is None else float(dt_prev4)])
         self.limit_counts[:] = 0
-        # AB3's recent |d3| (newest first) and how many are in use, in and out of the kernel
+        # the recent |d3| or |d4| (newest first) and how many are in use, in and out of the kernel
         recent, count = np.zeros(self._recent_size), np.zeros(1, np.int64)
-        if d3_recent is not None:
-            recent[:len(d3_recent)] = d3_recent
-            count[0] = len(d3_recent)
+        if d_recent is not None:
+            recent[:len(d_recent)] = d_recent
+            count[0] = len(d_recent)
         hist = (vp, dvp, -1.0 if dt_prev is None else float(dt_prev), have_dv, int(streak),
                 vp2, -1.0 if dt_prev2 is None else float(dt_prev2), self.limit_counts,
                 vp3, -1.0 if dt_prev3 is None else float(dt_prev3), recent, count,
-                *self._oscillation_window(integrator))
+                *self._oscillation_window(integrator), vp4, dt4)
         (t_new, steps, h, status, dt_new, have_dv, streak, evals, lands, dt_new2, dt_new3, crossed,
          t_old) = self._kernels.advance_ab2(x, float(t), float(t_event), float(t_cross), float(t_stop), int(max_steps),
                                                      self.rule, self._guard, hist, self.membrane, self.stokes,
@@ -191,7 +197,11 @@ class CompiledLoop:
                              "v_star": integrator.v_star}
                 else:       # v* is left in u (None after Heun's step)
                     older["v_star"] = self.work[1].copy() if dt_new2 > 0.0 else None
-            if ab3:
+                if controlled:
+                    older.update(d4_recent=recent[:count[0]].copy(),
+                                 v_prev4=vp4 if dt4[0] > 0.0 else None,
+                                 dt_prev4=float(dt4[0]) if dt4[0] > 0.0 else None)
+            elif controlled:
                 older["d3_recent"] = recent[:count[0]].copy()
             integrator.set_loop_state(vp if dt_new > 0.0 else None, dt_new if dt_new > 0.0 else None,
                                       dvp if have_dv else None, streak, evals,

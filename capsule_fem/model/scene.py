@@ -36,7 +36,9 @@ then apply unless given):
 With ``time.scheme = "ab3"`` (SCHEME_PRESETS, :func:`preset_defaults`) draft is tolerance 1e-4,
 paper and converged 1e-5: third order reaches those accuracies at looser tolerances (its time
 errors there are 0.27-0.47x and 0.08-0.22x the fixed rule's on the same cases; at level 3,
-1e-5 gives the results of 1e-6; section 14).
+1e-5 gives the results of 1e-6; section 14).  With ``time.scheme = "abm4"`` draft is 1e-3,
+paper 1e-4 and converged 1e-5 (its time errors at 1e-4 are 0.006-0.03x the fixed rule's on
+those cases, with 3.25-3.29x fewer velocity evaluations; section 18).
 
 Every preset also sets ``output.interpolate_diagnostics = true`` (records from the steps'
 dense output instead of steps landed on them; 16.5 % fewer steps on the paper's heaviest case,
@@ -117,9 +119,17 @@ ACCURACY_PRESETS = {
 # the fixed rule dt_factor 0.02, and on the paper's heaviest case both stay within 0.8 of
 # every error bar of the fixed rule; at level 3 ("converged") 1e-5 gives AB3's 1e-6 results
 # to 0.001 of their error bars, in 1.13x fewer steps (docs/reports/performance.md section 14)
+# ABM4 (fourth order, error per unit time ~ h^4): at 1e-4 its time errors on the
+# speed-accuracy cases are 0.006-0.03x the fixed rule's, and on the paper's heaviest case
+# every result is within 0.26 of the fixed rule's error bars, with the caps setting 84 % of
+# the steps; at 1e-3 the caps set all of them (docs/reports/performance.md section 18).
+# "converged" (level 3) keeps a tenfold margin, as AB3's does
 SCHEME_PRESETS = {"ab3": {"draft": {"time": {"tolerance": 1e-4}},
                           "paper": {"time": {"tolerance": 1e-5}},
-                          "converged": {"time": {"tolerance": 1e-5}}}}
+                          "converged": {"time": {"tolerance": 1e-5}}},
+                  "abm4": {"draft": {"time": {"tolerance": 1e-3}},
+                           "paper": {"time": {"tolerance": 1e-4}},
+                           "converged": {"time": {"tolerance": 1e-5}}}}
 ACCURACY_KEY = "accuracy"
 # the message for a TOML text nested deeper than the reader (tomllib recurses) can go
 TOO_DEEP = "arrays or inline tables nested too deeply"
@@ -478,7 +488,7 @@ class TimeSection(_Section):
                     "velocity evaluation per step); \"ab3\", third order (one evaluation, "
                     "longer steps at a given accuracy, smaller stability caps); \"abm4\", the "
                     "fourth-order Adams-Bashforth-Moulton predictor-corrector (two evaluations, "
-                    "a stability interval 1.93x AB2's; the fixed rule only, Python loop); "
+                    "a stability interval 1.93x AB2's); "
                     "\"rk2\", Heun's method (two).")
     bending_dt_factor: float = Field(
         0.2,
@@ -512,14 +522,15 @@ class TimeSection(_Section):
         0.0,
         description="Error-controlled stepping when > 0: the bound on the estimated local error "
                     "of the node positions per unit time (AB3 - AB2 difference under scheme ab2, "
-                    "AB4 - AB3 under ab3, there the median of its last 7 steps; largest over the "
-                    "nodes), in units of a per 1/gammadot; dt_factor and bending_dt_factor then "
-                    "cap the step (stability) and default to 0.08 and 0.4 at viscosity_ratio 1 "
-                    "(x 6/11 under ab3), "
+                    "AB4 - AB3 under ab3, there the median of its last 7 steps, the PECE error "
+                    "from the fourth difference under abm4, the median of its last 9; largest "
+                    "over the nodes), in units of a per 1/gammadot; dt_factor and "
+                    "bending_dt_factor then cap the step (stability) and default to 0.08 and 0.4 "
+                    "at viscosity_ratio 1 (x 6/11 under ab3, x 1.67 under abm4), "
                     "scaled with the viscosity ratio (x (1 + lambda) / 2 below 1, x (1 + 0.4 "
                     "(lambda - 1)) above, held from lambda 20 on). 0 = the fixed rule "
                     "dt = dt_factor Ca l_min.",
-        json_schema_extra={"allowed": "a finite number >= 0 (0 = fixed rule); needs scheme = \"ab2\" or \"ab3\""})
+        json_schema_extra={"allowed": "a finite number >= 0 (0 = fixed rule); needs scheme = \"ab2\", \"ab3\" or \"abm4\""})
 
     @model_validator(mode="before")
     @classmethod
@@ -537,11 +548,9 @@ class TimeSection(_Section):
     @classmethod
     def _tol(cls, v: float, info: ValidationInfo) -> float:
         v = _non_negative(v, note=" (0 = fixed rule)")
-        if v > 0 and info.data.get("scheme", "ab2") not in ("ab2", "ab3"):
-            hint = (' (an accuracy preset sets a tolerance: under "abm4" give time.tolerance = 0 '
-                    'and a dt_factor)' if info.data["scheme"] == "abm4" else "")
-            raise ValueError(f'> 0 needs scheme = "ab2" or "ab3" (the error estimates are those of '
-                             f'Adams-Bashforth), got scheme = "{info.data["scheme"]}"{hint}')
+        if v > 0 and info.data.get("scheme", "ab2") not in ("ab2", "ab3", "abm4"):
+            raise ValueError(f'> 0 needs scheme = "ab2", "ab3" or "abm4" (the error estimates are '
+                             f'those of the Adams schemes), got scheme = "{info.data["scheme"]}"')
         return v
 
     @field_validator("t_end", "dt_factor", "bending_dt_factor", "max_volume_change",

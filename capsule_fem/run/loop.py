@@ -55,10 +55,12 @@ COMPILED_CHUNK_S = 0.25
 
 # the history beyond (v_{n-1}, h_{n-1}), stored in the checkpoint's extra arrays under these
 # names: v_{n-2}, h_{n-2} of AB2's error controller and of AB3, v_{n-3}, h_{n-3} and the recent
-# |d3| of AB3's error controller (absent where the scheme keeps none; the names predate AB3)
+# |d3| of AB3's error controller, v_{n-4}, h_{n-4} and the recent |d4| of ABM4's (absent where
+# the scheme keeps none; the names predate AB3 and ABM4)
 _CONTROLLER_ARRAYS = {"v_prev2": "ab2_v_prev2", "dt_prev2": "ab2_dt_prev2",
                       "v_prev3": "ab3_v_prev3", "dt_prev3": "ab3_dt_prev3",
-                      "d3_recent": "ab3_d3_recent"}
+                      "d3_recent": "ab3_d3_recent", "v_prev4": "abm4_v_prev4",
+                      "dt_prev4": "abm4_dt_prev4", "d4_recent": "abm4_d4_recent"}
 
 
 def _controller_arrays(history: dict) -> dict:
@@ -68,12 +70,13 @@ def _controller_arrays(history: dict) -> dict:
 
 def _controller_history(arrays: dict) -> dict:
     out = {}
-    for v, dt in (("v_prev2", "dt_prev2"), ("v_prev3", "dt_prev3")):
+    for v, dt in (("v_prev2", "dt_prev2"), ("v_prev3", "dt_prev3"), ("v_prev4", "dt_prev4")):
         if arrays.get(_CONTROLLER_ARRAYS[v]) is not None:
             out[v] = arrays[_CONTROLLER_ARRAYS[v]]
             out[dt] = float(arrays[_CONTROLLER_ARRAYS[dt]])
-    if arrays.get(_CONTROLLER_ARRAYS["d3_recent"]) is not None:
-        out["d3_recent"] = arrays[_CONTROLLER_ARRAYS["d3_recent"]]
+    for recent in ("d3_recent", "d4_recent"):
+        if arrays.get(_CONTROLLER_ARRAYS[recent]) is not None:
+            out[recent] = arrays[_CONTROLLER_ARRAYS[recent]]
     return out
 
 

@@ -352,14 +352,94 @@ def error_step3(d3_norm, h1, h2, tolerance, safety):
     return h
 
 
+# ---------------------------------------------------------------------------------------
+# ABM4 (control's order-4 functions): the PECE local error from the fourth divided difference
+# ---------------------------------------------------------------------------------------
 @njit(cache=True)
-def propose_step3(cap, cap_code, d3_norm, have_d3, h_prev, h_prev2, tolerance, safety, grow, shrink,
-                  start_fraction):
-    """control.propose_step for AB3: (h, code); h_prev <= 0 means no previous step."""
-    if h_prev <= 0.0 or not have_d3:
+def fourth_difference_rows(v, v1, v2, v3, v4, h1, h2, h3, h4):
+    """max over the rows of |d4|, the fourth divided difference of v at t_n, t_n - h1, ...,
+    t_n - h1 - h2 - h3 - h4 (v .. v4 (rows, 3)); NaN if any row is NaN."""
+    best = 0.0
+    for i in range(v.shape[0]):
+        s = 0.0
+        for k in range(v.shape[1]):
+            a = (v[i, k] - v1[i, k]) / h1
+            b = (v1[i, k] - v2[i, k]) / h2
+            c = (v2[i, k] - v3[i, k]) / h3
+            d = (v3[i, k] - v4[i, k]) / h4
+            ab = (a - b) / (h1 + h2)
+            bc = (b - c) / (h2 + h3)
+            cd = (c - d) / (h3 + h4)
+            d4 = ((ab - bc) / (h1 + h2 + h3) - (bc - cd) / (h2 + h3 + h4)) / (h1 + h2 + h3 + h4)
+            s += d4 * d4
+        best = _larger_norm(best, s)
+    return best
+
+
+@njit(cache=True, inline="always")
+def pece_error_factor(h, h1, h2):
+    """control.error_estimate4 / |d4|: |4 w*(h) I3(h) - I4(h)| with I3(h) = int_0^h s (s + h1)
+    (s + h1 + h2) ds, I4(h) = int_0^h s (h - s) (s + h1) (s + h1 + h2) ds and w*(h) = I3(h) /
+    (h (h + h1) (h + h1 + h2)), the corrector's weight of v*."""
+    p = h1
+    q = h1 + h2
+    hh = h * h
+    i3 = hh * (hh / 4.0 + (p + q) * h / 3.0 + p * q / 2.0)
+    i4 = hh * h * (hh / 20.0 + (p + q) * h / 12.0 + p * q / 6.0)
+    w = i3 / (h * (h + p) * (h + q))
+    return abs(4.0 * w * i3 - i4)
+
+
+@njit(cache=True)
+def error_step4(d4_norm, h1, h2, tolerance, safety):
+    """control.error_step4: the largest h with |d4| pece_error_factor(h, h1, h2) / h <=
+    safety tolerance (a bracket by doubling / halving from h1, then 60 bisections: the same
+    steps in every loop)."""
+    if d4_norm <= 0.0 or not math.isfinite(d4_norm):
+        return math.inf if d4_norm == 0.0 else 0.0
+    c = safety * tolerance / d4_norm
+    lo = h1
+    hi = h1
+    found = False
+    for _ in range(200):            # the first doubling of h1 past the bound
+        if pece_error_factor(hi, h1, h2) / hi > c:
+            found = True
+            break
+        lo = hi
+        hi = 2.0 * hi
+    if not found:
+        return math.inf
+    if lo == hi:                    # h1 itself is past it: halve down to a step within it
+        found = False
+        for _ in range(400):
+            lo = 0.5 * lo
+            if pece_error_factor(lo, h1, h2) / lo <= c:
+                found = True
+                break
+        if not found:
+            return 0.0
+        hi = 2.0 * lo
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if pece_error_factor(mid, h1, h2) / mid <= c:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True)
+def propose_step_high(order, cap, cap_code, d_norm, have_d, h_prev, h_prev2, tolerance, safety, grow,
+                      shrink, start_fraction):
+    """control.propose_step3 (order 3: AB3, d_norm = |d3|) and control.propose_step4 (order 4:
+    ABM4, |d4|) with codes: (h, code); h_prev <= 0 means no previous step."""
+    if h_prev <= 0.0 or not have_d:
         return _start(cap, cap_code, h_prev, grow, start_fraction)
-    return _limited(error_step3(d3_norm, h_prev, h_prev2, tolerance, safety), cap, cap_code, h_prev,
-                    grow, shrink)
+    if order == 4:
+        h = error_step4(d_norm, h_prev, h_prev2, tolerance, safety)
+    else:
+        h = error_step3(d_norm, h_prev, h_prev2, tolerance, safety)
+    return _limited(h, cap, cap_code, h_prev, grow, shrink)
 
 
 @njit(cache=True)

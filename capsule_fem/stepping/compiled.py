@@ -1,7 +1,7 @@
 """Public handles on the per-step kernels of this subpackage, for compiled inner loops built
 in higher layers (capsule_fem.model.fast_step): the guards' fused scan and its result codes,
 the AB2, AB3 and ABM4 combinations, the oscillation guard's constants and the error controller's kernels
-(step proposal, landing, the second difference, AB3's median filter; the functions of :mod:`.control` call them).  The Python loop uses the same
+(step proposal, landing, the second, third and fourth differences, the median filter; the functions of :mod:`.control` call them).  The Python loop uses the same
 kernels (Guards.check, AB2._advance), so a compiled loop calling these does the same
 arithmetic."""
 from __future__ import annotations
@@ -26,9 +26,10 @@ from ._kernels import (
            median_with,
            propose_step,
            push_recent,
-           propose_step3,
            second_difference_rows,
            third_difference_rows,
+           fourth_difference_rows,
+           propose_step_high,
 )
 from .guards import OSCILLATION_RATIO, OSCILLATION_STEPS
 
@@ -54,7 +55,8 @@ __all__ = [
            "median_with",
            "propose_step",
            "push_recent",
-           "propose_step3",
            "second_difference_rows",
            "third_difference_rows",
+           "fourth_difference_rows",
+           "propose_step_high",
 ]

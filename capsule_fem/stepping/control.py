@@ -85,6 +85,36 @@ grow back over the next steps, and half of AB3's steps sat at the ratio limits o
 heaviest case.  A median of 7 ignores up to three such steps in a row and follows a lasting
 change within four steps (docs/reports/performance.md section 13).  The filter's values are
 part of the integrator's history, so a resumed run stays bit-identical.
+
+Fourth order (``time.scheme = "abm4"``): the PECE error from the fourth divided difference
+-----------------------------------------------------------------------------------------
+ABM4 predicts with AB3, evaluates v* there and corrects with the cubic through v*, v_n,
+v_{n-1}, v_{n-2} (capsule_fem.stepping.integrators.ABM4).  Its local error has two parts of
+the same order, h^5: the corrector's own (the integral of v minus the cubic) and the error of
+v*, which the predictor's error x* - x(t_n + h) puts there through the Jacobian J and which
+the corrector passes on with v*'s weight w*.  With d4 the fourth divided difference of v_n
+... v_{n-4} (d4 -> v^(4) / 24), I3(h) = int_0^h s (s + h1) (s + h1 + h2) ds (AB3's, as above)
+and I4(h) = int_0^h s (h - s) (s + h1) (s + h1 + h2) ds::
+
+    est4(h) = |d4| |4 w*(h) I3(h) - I4(h)|,   w*(h) = I3(h) / (h (h + h1) (h + h1 + h2))
+
+The first term is w* J (d3 I3) with J v^(3) = v^(4) (d3 -> v^(3) / 6, v^(4) = 24 d4), exact
+for a linear system with constant coefficients and the leading-order model elsewhere; the
+second is the corrector's (v - cubic = d4 s (s - h) (s + h1) (s + h1 + h2)).  At constant
+step they are (27/192) and (19/720) h^5 y^(5) (y' = v), the predictor's 5.3 times the
+corrector's and of the other sign: est4 = (27/192 - 19/720) h^5 |y^(5)| = 0.1142 h^5 |y^(5)|
+(AB3's error constant times v*'s weight, and AM4's: the local error of a PECE pair whose
+predictor is one order lower).  The tolerance
+means what it means for AB2 and AB3 (est4 / h, error per unit time, falling as h^4); the a
+priori step is the largest h with est4(h) / h <= SAFETY tolerance (:func:`error_step4`: a
+bracket, then bisection), then the ratio limits and the caps.  The first four steps (no
+fourth difference yet) follow the start rule.  |d4| is filtered as |d3| is under AB3, by a
+median over ABM4_MEDIAN_OF = 9 steps: a kink of the bending load (a jump in the slope of the
+velocities) enters the four fourth differences whose stencils straddle it (three third
+differences), and a median of 9 ignores up to four large values in a row.
+ABM4's real stability interval is 1.93 times AB2's and its measured limits are 1.67-2.0 times
+AB2's (docs/reports/stability.md section 7), so its default caps are AB2's times
+ABM4_CAP_SCALE = 1.67, the smallest measured ratio.  Each step costs two velocity evaluations.
 """
 from __future__ import annotations
 
@@ -96,7 +126,8 @@ __all__ = ["LIMIT_NAMES", "SAFETY", "GROW", "SHRINK", "START_FRACTION", "TOLERAN
            "TOLERANCE_BENDING_DT_FACTOR", "viscosity_cap_scale", "tolerance_caps", "second_difference_norm", "error_estimate",
            "error_step", "propose_step", "land_in_equal_steps", "third_difference_norm",
            "error_estimate3", "error_step3", "propose_step3", "AB3_CAP_SCALE", "AB3_MEDIAN_OF",
-           "filtered_difference"]
+           "filtered_difference", "ABM4_CAP_SCALE", "ABM4_MEDIAN_OF", "fourth_difference_norm", "error_estimate4",
+           "error_step4", "propose_step4", "cap_scale"]
 
 # what set a step, by the controller kernels' codes (stepping._kernels: TOLERANCE = 0, ...)
 LIMIT_NAMES = ("tolerance", "growth", "shrink", "start", "shear", "bending", "max_dt")
@@ -114,8 +145,14 @@ TOLERANCE_BENDING_DT_FACTOR = 0.4
 # step), so the AB2 caps times 6/11 keep AB2's margin to the limit; measured for AB3 in
 # docs/reports/stability.md section 6
 AB3_CAP_SCALE = 6.0 / 11.0
+# ABM4's caps: its measured limits are 1.67-2.0 times AB2's at lambda 1 and 5, level 2
+# (docs/reports/stability.md section 7), so AB2's caps times the smallest ratio keep AB2's
+# margin to the limit
+ABM4_CAP_SCALE = 1.67
 # AB3's controller takes the median of |d3| over this many steps (this one and the ones before)
 AB3_MEDIAN_OF = 7
+# ABM4's the median of |d4| (a kink enters four fourth differences)
+ABM4_MEDIAN_OF = 9
 # the lambda range over which viscosity_cap_scale was measured (stability.md section 4b)
 _SCALE_MEASURED_UP_TO = 20.0
 
@@ -139,11 +176,18 @@ def viscosity_cap_scale(viscosity_ratio: float) -> float:
     return 1.0 + 0.4 * (min(lam, _SCALE_MEASURED_UP_TO) - 1.0)
 
 
+def cap_scale(scheme: str) -> float:
+    """The factor on AB2's error-controlled caps for a scheme: AB3_CAP_SCALE for "ab3",
+    ABM4_CAP_SCALE for "abm4", else 1."""
+    return {"ab3": AB3_CAP_SCALE, "abm4": ABM4_CAP_SCALE}.get(scheme, 1.0)
+
+
 def tolerance_caps(viscosity_ratio: float = 1.0, scheme: str = "ab2") -> tuple[float, float]:
     """(dt_factor, bending_dt_factor) that cap an error-controlled step when the scene gives
     neither: TOLERANCE_DT_FACTOR and TOLERANCE_BENDING_DT_FACTOR times
-    :func:`viscosity_cap_scale`, times AB3_CAP_SCALE for ``scheme = "ab3"``."""
-    g = viscosity_cap_scale(viscosity_ratio) * (AB3_CAP_SCALE if scheme == "ab3" else 1.0)
+    :func:`viscosity_cap_scale`, times :func:`cap_scale` of the scheme (AB3_CAP_SCALE for
+    ``"ab3"``, ABM4_CAP_SCALE for ``"abm4"``)."""
+    g = viscosity_cap_scale(viscosity_ratio) * cap_scale(scheme)
     return TOLERANCE_DT_FACTOR * g, TOLERANCE_BENDING_DT_FACTOR * g
 
 
@@ -208,18 +252,51 @@ def propose_step3(cap: float, cap_limit: str, d3_norm: float | None, h_prev: flo
                   h_prev2: float | None, tolerance: float) -> tuple[float, str]:
     """:func:`propose_step` for AB3: the step from the order-3 estimate (``d3_norm`` None
     before three steps, and then the start rule)."""
-    have = d3_norm is not None
-    h, code = _k.propose_step3(float(cap), LIMIT_NAMES.index(cap_limit),
-                               float(d3_norm) if have else 0.0, have,
-                               -1.0 if h_prev is None else float(h_prev),
-                               -1.0 if h_prev2 is None else float(h_prev2), float(tolerance),
-                               SAFETY, GROW, SHRINK, START_FRACTION)
+    return _propose_high(3, cap, cap_limit, d3_norm, h_prev, h_prev2, tolerance)
+
+
+def _propose_high(order, cap, cap_limit, d_norm, h_prev, h_prev2, tolerance) -> tuple[float, str]:
+    have = d_norm is not None
+    h, code = _k.propose_step_high(order, float(cap), LIMIT_NAMES.index(cap_limit),
+                                   float(d_norm) if have else 0.0, have,
+                                   -1.0 if h_prev is None else float(h_prev),
+                                   -1.0 if h_prev2 is None else float(h_prev2), float(tolerance),
+                                   SAFETY, GROW, SHRINK, START_FRACTION)
     return float(h), LIMIT_NAMES[code]
+
+
+def fourth_difference_norm(v, v1, v2, v3, v4, h1: float, h2: float, h3: float, h4: float) -> float:
+    """max over rows of |d4|, the fourth divided difference of (v, v1, v2, v3, v4) at t_n,
+    t_n - h1, ..., t_n - h1 - h2 - h3 - h4 ((rows, 3) float arrays; compiled)."""
+    arrays = [np.ascontiguousarray(a, dtype=np.float64) for a in (v, v1, v2, v3, v4)]
+    arrays = [a.reshape(a.shape[0], -1) for a in arrays]
+    return float(_k.fourth_difference_rows(*arrays, float(h1), float(h2), float(h3), float(h4)))
+
+
+def error_estimate4(d4_norm: float, h: float, h1: float, h2: float) -> float:
+    """est4(h) = |d4| |4 w*(h) I3(h) - I4(h)|: the local error of an ABM4 (PECE) step of size
+    h (module docstring)."""
+    return float(d4_norm) * float(_k.pece_error_factor(float(h), float(h1), float(h2)))
+
+
+def error_step4(d4_norm: float, h1: float, h2: float, tolerance: float,
+                safety: float = SAFETY) -> float:
+    """The largest h with error_estimate4(d4_norm, h, h1, h2) / h <= safety * tolerance."""
+    return float(_k.error_step4(float(d4_norm), float(h1), float(h2), float(tolerance),
+                                float(safety)))
+
+
+def propose_step4(cap: float, cap_limit: str, d4_norm: float | None, h_prev: float | None,
+                  h_prev2: float | None, tolerance: float) -> tuple[float, str]:
+    """:func:`propose_step` for ABM4: the step from the order-4 estimate (``d4_norm`` None
+    before four steps, and then the start rule)."""
+    return _propose_high(4, cap, cap_limit, d4_norm, h_prev, h_prev2, tolerance)
 
 
 def filtered_difference(recent, count: int, d_norm: float) -> float:
     """The median of ``d_norm`` and the newest ``count`` values of ``recent`` (a float64 array
-    of AB3_MEDIAN_OF - 1 entries, newest first): what AB3's controller feeds the step rule."""
+    of AB3_MEDIAN_OF - 1 entries, newest first; ABM4_MEDIAN_OF - 1 for ABM4): what AB3's (and
+    ABM4's) controller feeds the step rule."""
     return float(_k.median_with(recent, int(count), float(d_norm)))
 
 

@@ -23,7 +23,8 @@ Integrators (one small interface, :class:`Integrator`)
   corrects.  Fourth order, two evaluations per step (the corrected state's velocity is the
   next step's v_n), and a real stability interval 1.93 times AB2's, so that per evaluation
   its steps are 0.97 of AB2's and 1.77 times AB3's (docs/theory.md, "Time integration").
-  Heun's first step and an AB2-AM3 second step (third order) start it.  Fixed rule only.
+  Heun's first step and an AB2-AM3 second step (third order) start it.  Under error control
+  its estimate is the PECE pair's (control, "Fourth order").
 * :class:`RK2` -- Heun's method, two evaluations per step; a second scheme for
   comparison.
 
@@ -504,9 +505,12 @@ class ABM4(AB2):
     steps, at least 60 % with max|v_n - v_{n-1}| > OSCILLATION_RATIO max|v_n|, and that change
     not decaying (the largest of the window's last five at least half the largest of its first
     five).  A stable fast decay (the real root, 0.5 a step) has fallen by 0.5^10 before the
-    window fills.  No error estimate (``time.tolerance`` needs ab2 or ab3); its corrector's
-    cubic gives the dense output of interpolated records (:meth:`dense_state`) under the
-    fixed rule.  The compiled loop runs it as the Python loop does (model.fast_step)."""
+    window fills.  Its corrector's cubic gives the dense output of interpolated records
+    (:meth:`dense_state`).  Under error control (``error_control=True``, ``time.tolerance >
+    0``) it also keeps v_{n-4}, h_{n-4} (``v_prev4`` / ``dt_prev4``) and its last fourth
+    differences (``d4_recent``, newest first) for the PECE estimate of
+    :mod:`capsule_fem.stepping.control` (:meth:`propose`).  The compiled loop runs it as the
+    Python loop does (model.fast_step)."""
 
     name = "abm4"
     order = 4
@@ -515,20 +519,60 @@ class ABM4(AB2):
     # there fits only a velocity solved at those nodes (docs/reports/performance.md section 17)
     interpolated_records_solve = True
 
-    def __init__(self):
-        super().__init__(error_control=False)
+    def __init__(self, error_control: bool = False):
+        super().__init__(error_control)
         self._window = (np.zeros(ABM4_WINDOW), np.zeros(ABM4_WINDOW), np.zeros(1, np.int64))
         # the last step's v* and v_{n-2} with its h_{n-2} (None after Heun's step, v_prev3
-        # also after the AB2-AM3 step): its corrector's cubic, for dense_state
+        # also after the AB2-AM3 step): its corrector's cubic, for dense_state; and at the
+        # start of a step, v_{n-3}, which the error estimate needs with v_{n-4}
         self.v_star = None
         self.v_prev3 = None
         self.dt_prev3 = None
+        self.v_prev4 = None
+        self.dt_prev4 = None
+        from .control import ABM4_MEDIAN_OF
+        self._recent = np.zeros(ABM4_MEDIAN_OF - 1)   # |d4| of the last steps, newest first
+        self._recent_count = 0
+        self._d4_pending = None   # this step's |d4| (from propose), kept once the step is taken
+
+    def difference_norm(self, v) -> float | None:
+        """max over rows of |d4| from v_n = ``v`` and the history (None before four steps or
+        without error control)."""
+        if self.v_prev4 is None:
+            return None
+        from .control import fourth_difference_norm
+        k = self.error_rows
+        rows = [a if k is None else a[:k]
+                for a in (v, self.v_prev, self.v_prev2, self.v_prev3, self.v_prev4)]
+        return fourth_difference_norm(*rows, self.dt_prev, self.dt_prev2, self.dt_prev3,
+                                      self.dt_prev4)
+
+    def propose(self, cap: float, cap_limit: str, v, tolerance: float) -> tuple[float, str]:
+        """The step from the median of this step's |d4| and the last ones
+        (control.filtered_difference, ABM4_MEDIAN_OF), under ``cap``
+        (control.propose_step4)."""
+        from .control import filtered_difference, propose_step4
+        d4 = self.difference_norm(v)
+        self._d4_pending = d4
+        if d4 is not None:
+            d4 = filtered_difference(self._recent, self._recent_count, d4)
+        return propose_step4(cap, cap_limit, d4, self.dt_prev, self.dt_prev2, tolerance)
+
+    @property
+    def d4_recent(self) -> np.ndarray:
+        """The |d4| of the last steps taken under error control, newest first (a copy)."""
+        return self._recent[:self._recent_count].copy()
+
+    _set_recent = AB3._set_recent
 
     @property
     def _keeps_prev2(self) -> bool:
         return True      # the predictor and the corrector need v_{n-2}
 
     def step(self, f, x, t, dt):
+        pending, self._d4_pending = self._d4_pending, None
+        if pending is not None:
+            self._recent_count = int(_sk.push_recent(self._recent, self._recent_count, pending))
         # (the same array when f returns one already: the kernels below take flat views)
         v = np.ascontiguousarray(self._velocity(f, x, t), dtype=np.float64)
         vp, vp2 = self.v_prev, self.v_prev2
@@ -555,6 +599,8 @@ class ABM4(AB2):
             _sk.pece_correct(*flat, w, x_new.reshape(-1))
             self._watch_oscillation(v, t, dv, dmax, vmax)
         self.v_star = None if vp is None else v_star
+        if self.error_control:
+            self.v_prev4, self.dt_prev4 = self.v_prev3, self.dt_prev3
         self.v_prev3, self.dt_prev3 = vp2, self.dt_prev2
         self.v_prev2, self.dt_prev2 = vp, self.dt_prev
         self.v_prev = v
@@ -597,15 +643,40 @@ class ABM4(AB2):
         Heun's)."""
         return self.v_prev is not None
 
+    def loop_state(self) -> tuple:
+        """AB2.loop_state's tuple; under error control with (v_prev3, dt_prev3, d4_recent,
+        v_prev4, dt_prev4) appended."""
+        if not self.error_control:
+            return super().loop_state()
+        return super().loop_state() + (self.v_prev3, self.dt_prev3, self.d4_recent,
+                                       self.v_prev4, self.dt_prev4)
+
     def set_loop_state(self, v_prev, dt_prev, dv_prev, streak: int, evaluations: int,
                        v_prev2=None, dt_prev2=None, v_prev3=None, dt_prev3=None,
-                       v_star=None) -> None:
+                       v_star=None, d4_recent=None, v_prev4=None, dt_prev4=None) -> None:
         """AB2.set_loop_state, with the last step's v_{n-2}, h_{n-2} and v* for
-        :meth:`dense_state`."""
+        :meth:`dense_state`, and under error control v_{n-4}, h_{n-4} and the recent |d4|."""
+        if not self.error_control and v_prev4 is not None:
+            raise ValueError("v_prev4 is the error controller's history (error_control is off)")
         super().set_loop_state(v_prev, dt_prev, dv_prev, streak, evaluations, v_prev2, dt_prev2)
         self.v_prev3 = v_prev3
         self.dt_prev3 = None if dt_prev3 is None else float(dt_prev3)
         self.v_star = v_star
+        self.v_prev4 = v_prev4
+        self.dt_prev4 = None if dt_prev4 is None else float(dt_prev4)
+        if d4_recent is not None:
+            self._set_recent(d4_recent)
+        self._d4_pending = None
+
+    def history(self) -> dict:
+        h = super().history()
+        if h and self.error_control:
+            for v, dt in (("v_prev3", "dt_prev3"), ("v_prev4", "dt_prev4")):
+                if getattr(self, v) is not None:
+                    h.update({v: getattr(self, v).copy(), dt: getattr(self, dt)})
+            if self._recent_count:
+                h["d4_recent"] = self.d4_recent
+        return h
 
     # ------------------------------------------------ compiled loops (model.fast_step)
     @property
@@ -616,13 +687,25 @@ class ABM4(AB2):
 
     def restore(self, history: dict) -> None:
         super().restore(history)
-        self.v_star = self.v_prev3 = self.dt_prev3 = None   # no dense output before a step
+        self.v_star = None            # no dense output before a step
+        self.v_prev3 = self.dt_prev3 = self.v_prev4 = self.dt_prev4 = None
+        self._set_recent(())
+        self._d4_pending = None
+        if self.v_prev is not None and self.error_control:
+            for v, dt in (("v_prev3", "dt_prev3"), ("v_prev4", "dt_prev4")):
+                if history.get(v) is not None:
+                    setattr(self, v, np.array(history[v], dtype=np.float64))
+                    setattr(self, dt, float(history[dt]))
+            if history.get("d4_recent") is not None:
+                self._set_recent(history["d4_recent"])
 
     def reset(self) -> None:
         super().reset()
         for a in self._window:
             a[:] = 0
-        self.v_star = self.v_prev3 = self.dt_prev3 = None
+        self.v_star = self.v_prev3 = self.dt_prev3 = self.v_prev4 = self.dt_prev4 = None
+        self._set_recent(())
+        self._d4_pending = None
 
 
 def _dense(x_old, velocities, s, weights, kernel):
@@ -642,16 +725,16 @@ def _dense(x_old, velocities, s, weights, kernel):
 
 
 def make_integrator(scheme: str, error_control: bool = False) -> Integrator:
-    """``"ab2"``, ``"ab3"``, ``"abm4"`` or ``"rk2"``; ``error_control`` (AB2 and AB3) keeps the
-    history the error estimate of :mod:`capsule_fem.stepping.control` needs."""
+    """``"ab2"``, ``"ab3"``, ``"abm4"`` or ``"rk2"``; ``error_control`` (AB2, AB3 and ABM4)
+    keeps the history the error estimate of :mod:`capsule_fem.stepping.control` needs."""
     if scheme == "ab2":
         return AB2(error_control)
     if scheme == "ab3":
         return AB3(error_control)
-    if error_control:
-        raise ValueError('time.tolerance needs time.scheme = "ab2" or "ab3"')
     if scheme == "abm4":
-        return ABM4()
+        return ABM4(error_control)
+    if error_control:
+        raise ValueError('time.tolerance needs time.scheme = "ab2", "ab3" or "abm4"')
     if scheme == "rk2":
         return RK2()
     raise ValueError(f'time.scheme must be "ab2", "ab3", "abm4" or "rk2", got {scheme!r}')
