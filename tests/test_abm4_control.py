@@ -22,7 +22,8 @@ from helpers.crash import assert_same_diagnostics, crash_then_resume
 from capsule_fem.model.scene import parse_scene
 from capsule_fem.run.runner import run
 from capsule_fem.stepping import control
-from capsule_fem.stepping.integrators import ABM4, make_integrator
+from capsule_fem.stepping.integrators import make_integrator
+from capsule_fem.stepping.pece import ABM4
 
 # x' = x A^T: a decaying rotation and a decay (rows of three components)
 A = np.array([[-0.3, 2.0, 0.0], [-2.0, -0.3, 0.0], [0.0, 0.0, -0.7]])

@@ -110,7 +110,7 @@ class CompiledLoop:
         # after advance: whether its last step passed t_cross, and that step's start
         self.crossed, self.x_old, self.t_old = False, self.work[10], 0.0
         self._no_first = np.zeros((n, 3))
-        from capsule_fem.stepping.integrators import ABM4_WINDOW
+        from capsule_fem.stepping.pece import ABM4_WINDOW
         self._no_window = (np.zeros(ABM4_WINDOW), np.zeros(ABM4_WINDOW), np.zeros(1, np.int64))
         n3 = 3 * n
         # the warm start: rows, times, (rows in use, rows saved), guess, solution, saved copies

@@ -169,7 +169,7 @@ _G_HI = 0.5 + 0.5 / math.sqrt(3.0)
 
 @njit(cache=True)
 def adams_weights(h, times, out):
-    """integrators.adams_weights: out[j] = the integral over [0, h] of the Lagrange basis
+    """pece.adams_weights: out[j] = the integral over [0, h] of the Lagrange basis
     polynomial of times[j] through the distinct ``times`` (at most four, relative to t_n)."""
     k = times.shape[0]
     for j in range(k):
@@ -186,7 +186,7 @@ def adams_weights(h, times, out):
 
 @njit(cache=True)
 def pece_correct(x, v_star, v, v_prev, v_prev2, w, x_new):
-    """The Adams-Moulton corrector of integrators.ABM4 (flat arrays of one length): x_new = x +
+    """The Adams-Moulton corrector of pece.ABM4 (flat arrays of one length): x_new = x +
     (w[0] v* + ((w[1] v + w[2] v_prev) + w[3] v_prev2)), the last term only when w has four
     weights (the three-point formula of the second step leaves it out)."""
     if w.shape[0] == 4:
@@ -199,7 +199,7 @@ def pece_correct(x, v_star, v, v_prev, v_prev2, w, x_new):
 
 @njit(cache=True)
 def pece_oscillation(big, change, count, dmax, vmax, ratio):
-    """integrators.ABM4's oscillation guard, one step: the window (big (W,) 0/1, change (W,)
+    """pece.ABM4's oscillation guard, one step: the window (big (W,) 0/1, change (W,)
     max|v_n - v_{n-1}|, oldest first, count[0] of them in use) takes this step's change; returns
     True when the window is full, at least 60 % of it has a change > ratio max|v_n| and the
     largest of its last five changes is at least half the largest of its first five (the

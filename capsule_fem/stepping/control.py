@@ -89,7 +89,7 @@ part of the integrator's history, so a resumed run stays bit-identical.
 Fourth order (``time.scheme = "abm4"``): the PECE error from the fourth divided difference
 -----------------------------------------------------------------------------------------
 ABM4 predicts with AB3, evaluates v* there and corrects with the cubic through v*, v_n,
-v_{n-1}, v_{n-2} (capsule_fem.stepping.integrators.ABM4).  Its local error has two parts of
+v_{n-1}, v_{n-2} (capsule_fem.stepping.pece.ABM4).  Its local error has two parts of
 the same order, h^5: the corrector's own (the integral of v minus the cubic) and the error of
 v*, which the predictor's error x* - x(t_n + h) puts there through the Jacobian J and which
 the corrector passes on with v*'s weight w*.  With d4 the fourth divided difference of v_n
