@@ -1,7 +1,7 @@
 """The Adams-Bashforth-Moulton predictor-corrector in PECE mode (``time.scheme = "abm4"``):
 the variable-step Adams weights, :class:`ABM4` and its oscillation guard's window.
 
-Built on :class:`capsule_fem.stepping.integrators.AB2` (the history, the oscillation guard's
+Built on :class:`capsule_fem.stepping.adams.AB2` (the history, the oscillation guard's
 interface, the compiled loop's state) and AB3's predictor; the names are importable from
 :mod:`capsule_fem.stepping.integrators` as well.  Like that layer, it sees only a velocity
 function ``f(x, t)`` on an (n, 3) state array.
@@ -12,7 +12,7 @@ import numpy as np
 
 from . import _kernels as _sk
 from .guards import OSCILLATION_RATIO, OSCILLATION_STEPS, InstabilityError
-from .integrators import AB2, AB3, ab2_coefficients
+from .adams import AB2, AB3, ab2_coefficients
 
 __all__ = ["ABM4", "ABM4_WINDOW", "adams_weights"]
 
