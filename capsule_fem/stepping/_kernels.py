@@ -314,6 +314,15 @@ def propose_step(cap, cap_code, d2_norm, have_d2, h_prev, tolerance, safety, gro
 # ---------------------------------------------------------------------------------------
 # AB3 (control's order-3 functions): the AB4 - AB3 estimate from the third divided difference
 # ---------------------------------------------------------------------------------------
+@njit(cache=True, inline="always")
+def _third_difference(v0, v1, v2, v3, h1, h2, h3):
+    """The third divided difference of the values v0 .. v3 at 0, -h1, -h1 - h2, -h1 - h2 - h3."""
+    a = (v0 - v1) / h1
+    b = (v1 - v2) / h2
+    c = (v2 - v3) / h3
+    return ((a - b) / (h1 + h2) - (b - c) / (h2 + h3)) / (h1 + h2 + h3)
+
+
 @njit(cache=True)
 def third_difference_rows(v, v1, v2, v3, h1, h2, h3):
     """max over the rows of |d3|, the third divided difference of v at t_n, t_n - h1,
@@ -322,10 +331,7 @@ def third_difference_rows(v, v1, v2, v3, h1, h2, h3):
     for i in range(v.shape[0]):
         s = 0.0
         for k in range(v.shape[1]):
-            a = (v[i, k] - v1[i, k]) / h1
-            b = (v1[i, k] - v2[i, k]) / h2
-            c = (v2[i, k] - v3[i, k]) / h3
-            d = ((a - b) / (h1 + h2) - (b - c) / (h2 + h3)) / (h1 + h2 + h3)
+            d = _third_difference(v[i, k], v1[i, k], v2[i, k], v3[i, k], h1, h2, h3)
             s += d * d
         best = _larger_norm(best, s)
     return best
@@ -363,14 +369,10 @@ def fourth_difference_rows(v, v1, v2, v3, v4, h1, h2, h3, h4):
     for i in range(v.shape[0]):
         s = 0.0
         for k in range(v.shape[1]):
-            a = (v[i, k] - v1[i, k]) / h1
-            b = (v1[i, k] - v2[i, k]) / h2
-            c = (v2[i, k] - v3[i, k]) / h3
-            d = (v3[i, k] - v4[i, k]) / h4
-            ab = (a - b) / (h1 + h2)
-            bc = (b - c) / (h2 + h3)
-            cd = (c - d) / (h3 + h4)
-            d4 = ((ab - bc) / (h1 + h2 + h3) - (bc - cd) / (h2 + h3 + h4)) / (h1 + h2 + h3 + h4)
+            # the difference of the third differences of (v .. v3) and (v1 .. v4)
+            d4 = (_third_difference(v[i, k], v1[i, k], v2[i, k], v3[i, k], h1, h2, h3)
+                  - _third_difference(v1[i, k], v2[i, k], v3[i, k], v4[i, k], h2, h3, h4)) \
+                / (h1 + h2 + h3 + h4)
             s += d4 * d4
         best = _larger_norm(best, s)
     return best

@@ -309,6 +309,46 @@ def ab3_coefficients(dt: float, dt_prev: float, dt_prev2: float) -> tuple[float,
     return float(c0), float(c1), float(c2)
 
 
+class RecentDifferences:
+    """The median filter of an error controller (control.filtered_difference): the divided
+    differences of the last steps taken (newest first, at most ``size``), and this step's,
+    which :meth:`filtered` keeps until the step is taken (:meth:`take_pending`).  AB3's |d3|
+    and ABM4's |d4|; ``name`` is its history key, for messages."""
+
+    def __init__(self, size: int, name: str):
+        self.recent = np.zeros(size)
+        self.count = 0
+        self.pending = None
+        self.name = name
+
+    def filtered(self, d):
+        """Keep ``d`` (None before the estimate exists) for this step; the median of it and the
+        recent values (None for None)."""
+        from .control import filtered_difference
+        self.pending = d
+        return None if d is None else filtered_difference(self.recent, self.count, d)
+
+    def take_pending(self) -> None:
+        """The kept value of the step being taken, first in the recent list."""
+        pending, self.pending = self.pending, None
+        if pending is not None:
+            self.count = int(_sk.push_recent(self.recent, self.count, pending))
+
+    def values(self) -> np.ndarray:
+        """The recent values, newest first (a copy)."""
+        return self.recent[:self.count].copy()
+
+    def set(self, values) -> None:
+        """Replace the recent values (newest first) and drop a kept one."""
+        values = np.asarray(values, dtype=np.float64).reshape(-1)
+        if values.size > self.recent.size:
+            raise ValueError(f"{self.name} holds at most {self.recent.size} values, got {values.size}")
+        self.recent[:] = 0.0
+        self.recent[:values.size] = values
+        self.count = int(values.size)
+        self.pending = None
+
+
 class AB3(AB2):
     """Variable-step third-order Adams-Bashforth: the first step is Heun's, the second AB2's,
     then x_{n+1} = x_n + c0 v_n + c1 v_{n-1} + c2 v_{n-2} (:func:`ab3_coefficients`).  One
@@ -329,9 +369,7 @@ class AB3(AB2):
         self.v_prev3 = None
         self.dt_prev3 = None
         from .control import AB3_MEDIAN_OF
-        self._recent = np.zeros(AB3_MEDIAN_OF - 1)   # |d3| of the last steps, newest first
-        self._recent_count = 0
-        self._d3_pending = None   # this step's |d3| (from propose), kept once the step is taken
+        self._recent = RecentDifferences(AB3_MEDIAN_OF - 1, "d3_recent")   # |d3|
 
     def difference_norm(self, v) -> float | None:
         """max over rows of |d3| from v_n = ``v`` and the history (None before three steps)."""
@@ -345,31 +383,18 @@ class AB3(AB2):
     def propose(self, cap: float, cap_limit: str, v, tolerance: float) -> tuple[float, str]:
         """The step from the median of this step's |d3| and the last ones
         (control.filtered_difference), under ``cap``."""
-        from .control import filtered_difference, propose_step3
-        d3 = self.difference_norm(v)
-        self._d3_pending = d3
-        if d3 is not None:
-            d3 = filtered_difference(self._recent, self._recent_count, d3)
+        from .control import propose_step3
+        d3 = self._recent.filtered(self.difference_norm(v))
         return propose_step3(cap, cap_limit, d3, self.dt_prev, self.dt_prev2, tolerance)
 
     @property
     def d3_recent(self) -> np.ndarray:
         """The |d3| of the last steps taken under error control, newest first (a copy; at most
         control.AB3_MEDIAN_OF - 1)."""
-        return self._recent[:self._recent_count].copy()
-
-    def _set_recent(self, values) -> None:
-        values = np.asarray(values, dtype=np.float64).reshape(-1)
-        if values.size > self._recent.size:
-            raise ValueError(f"d3_recent holds at most {self._recent.size} values, got {values.size}")
-        self._recent[:] = 0.0
-        self._recent[:values.size] = values
-        self._recent_count = int(values.size)
+        return self._recent.values()
 
     def step(self, f, x, t, dt):
-        pending, self._d3_pending = self._d3_pending, None
-        if pending is not None:
-            self._recent_count = int(_sk.push_recent(self._recent, self._recent_count, pending))
+        self._recent.take_pending()
         v = self._velocity(f, x, t)
         if self.v_prev is None:
             k2 = f(x + dt * v, t + dt)
@@ -434,22 +459,21 @@ class AB3(AB2):
         self.v_prev3 = v_prev3
         self.dt_prev3 = None if dt_prev3 is None else float(dt_prev3)
         if d3_recent is not None:
-            self._set_recent(d3_recent)
-        self._d3_pending = None
+            self._recent.set(d3_recent)
+        self._recent.pending = None
 
     def history(self) -> dict:
         h = super().history()
         if h and self.error_control and self.v_prev3 is not None:
             h.update(v_prev3=self.v_prev3.copy(), dt_prev3=self.dt_prev3)
-        if h and self.error_control and self._recent_count:
+        if h and self.error_control and self._recent.count:
             h["d3_recent"] = self.d3_recent
         return h
 
     def restore(self, history: dict) -> None:
         super().restore(history)
         self.v_prev3 = self.dt_prev3 = None
-        self._set_recent(())
-        self._d3_pending = None
+        self._recent.set(())
         if self.v_prev is not None and self.error_control:
             if history.get("v_prev3") is not None:
                 self.v_prev3 = np.array(history["v_prev3"], dtype=np.float64)
@@ -457,14 +481,13 @@ class AB3(AB2):
             # absent in checkpoints written before the filter: the median then starts
             # from this step's estimate alone
             if history.get("d3_recent") is not None:
-                self._set_recent(history["d3_recent"])
+                self._recent.set(history["d3_recent"])
 
     def reset(self) -> None:
         super().reset()
         self.v_prev3 = None
         self.dt_prev3 = None
-        self._set_recent(())
-        self._d3_pending = None
+        self._recent.set(())
 
 
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from . import _kernels as _sk
 from .guards import OSCILLATION_RATIO, OSCILLATION_STEPS, InstabilityError
-from .adams import AB2, AB3, ab2_coefficients
+from .adams import AB2, AB3, RecentDifferences, ab2_coefficients
 
 __all__ = ["ABM4", "ABM4_WINDOW", "adams_weights"]
 
@@ -82,9 +82,7 @@ class ABM4(AB2):
         self.v_prev4 = None
         self.dt_prev4 = None
         from .control import ABM4_MEDIAN_OF
-        self._recent = np.zeros(ABM4_MEDIAN_OF - 1)   # |d4| of the last steps, newest first
-        self._recent_count = 0
-        self._d4_pending = None   # this step's |d4| (from propose), kept once the step is taken
+        self._recent = RecentDifferences(ABM4_MEDIAN_OF - 1, "d4_recent")   # |d4|
 
     def difference_norm(self, v) -> float | None:
         """max over rows of |d4| from v_n = ``v`` and the history (None before four steps or
@@ -102,28 +100,21 @@ class ABM4(AB2):
         """The step from the median of this step's |d4| and the last ones
         (control.filtered_difference, ABM4_MEDIAN_OF), under ``cap``
         (control.propose_step4)."""
-        from .control import filtered_difference, propose_step4
-        d4 = self.difference_norm(v)
-        self._d4_pending = d4
-        if d4 is not None:
-            d4 = filtered_difference(self._recent, self._recent_count, d4)
+        from .control import propose_step4
+        d4 = self._recent.filtered(self.difference_norm(v))
         return propose_step4(cap, cap_limit, d4, self.dt_prev, self.dt_prev2, tolerance)
 
     @property
     def d4_recent(self) -> np.ndarray:
         """The |d4| of the last steps taken under error control, newest first (a copy)."""
-        return self._recent[:self._recent_count].copy()
-
-    _set_recent = AB3._set_recent
+        return self._recent.values()
 
     @property
     def _keeps_prev2(self) -> bool:
         return True      # the predictor and the corrector need v_{n-2}
 
     def step(self, f, x, t, dt):
-        pending, self._d4_pending = self._d4_pending, None
-        if pending is not None:
-            self._recent_count = int(_sk.push_recent(self._recent, self._recent_count, pending))
+        self._recent.take_pending()
         # (the same array when f returns one already: the kernels below take flat views)
         v = np.ascontiguousarray(self._velocity(f, x, t), dtype=np.float64)
         vp, vp2 = self.v_prev, self.v_prev2
@@ -216,8 +207,8 @@ class ABM4(AB2):
         self.v_prev4 = v_prev4
         self.dt_prev4 = None if dt_prev4 is None else float(dt_prev4)
         if d4_recent is not None:
-            self._set_recent(d4_recent)
-        self._d4_pending = None
+            self._recent.set(d4_recent)
+        self._recent.pending = None
 
     def history(self) -> dict:
         h = super().history()
@@ -225,7 +216,7 @@ class ABM4(AB2):
             for v, dt in (("v_prev3", "dt_prev3"), ("v_prev4", "dt_prev4")):
                 if getattr(self, v) is not None:
                     h.update({v: getattr(self, v).copy(), dt: getattr(self, dt)})
-            if self._recent_count:
+            if self._recent.count:
                 h["d4_recent"] = self.d4_recent
         return h
 
@@ -240,20 +231,18 @@ class ABM4(AB2):
         super().restore(history)
         self.v_star = None            # no dense output before a step
         self.v_prev3 = self.dt_prev3 = self.v_prev4 = self.dt_prev4 = None
-        self._set_recent(())
-        self._d4_pending = None
+        self._recent.set(())
         if self.v_prev is not None and self.error_control:
             for v, dt in (("v_prev3", "dt_prev3"), ("v_prev4", "dt_prev4")):
                 if history.get(v) is not None:
                     setattr(self, v, np.array(history[v], dtype=np.float64))
                     setattr(self, dt, float(history[dt]))
             if history.get("d4_recent") is not None:
-                self._set_recent(history["d4_recent"])
+                self._recent.set(history["d4_recent"])
 
     def reset(self) -> None:
         super().reset()
         for a in self._window:
             a[:] = 0
         self.v_star = self.v_prev3 = self.dt_prev3 = self.v_prev4 = self.dt_prev4 = None
-        self._set_recent(())
-        self._d4_pending = None
+        self._recent.set(())
