@@ -9,4 +9,5 @@ __getattr__, __dir__, __all__ = exports(__name__, {
     'membrane': ['Membrane'],
     'bending': ['Helfrich', 'Curvatures', 'discrete_curvatures', 'reference_bending', 'reference_curvatures'],
     'fem': ['ReferenceSurface', 'elastic_residual', 'elastic_energy', 'stiffness_matrix', 'surface_mesh', 'surface_basis'],
+    'tangent': ['elastic_tangent', 'force_density_jacobian', 'SparsePlusLowRank'],
 }, fallback=forwarder('membrane'))

@@ -12,6 +12,8 @@ Conventions
   ``T1 = (1/l2) dW/dl1``, ``T2 = (1/l1) dW/dl2``.  In terms of the invariant
   derivatives W1 = dW/dI1, W2 = dW/dI2 this is
   ``T1 = 2 (l1/l2) (W1 + l2^2 W2)`` and symmetrically for T2.
+* ``d2W_dI2`` gives the second derivatives (W11, W12, W22) of W(I1, I2), which the
+  tangent stiffness (:mod:`capsule_fem.membrane.tangent`) needs.
 * Every function is vectorised over numpy arrays (broadcasting) and knows nothing
   of meshes.  ``kernel_code`` / ``kernel_params`` describe the law to the Numba
   kernels in :mod:`capsule_fem.membrane._kernels`, which evaluate the same formulas.
@@ -37,6 +39,11 @@ def invariants(l1, l2):
     return l1 * l1 + l2 * l2 - 2.0, l1 * l1 * l2 * l2 - 1.0
 
 
+def _zero(I1, I2):
+    """Zeros broadcast to the invariants' shape (constant second derivatives as arrays)."""
+    return 0.0 * (np.asarray(I1, float) + np.asarray(I2, float))
+
+
 class MembraneLaw:
     """Base: a strain energy W(I1, I2) per reference area; subclasses give W and
     its invariant derivatives, the tensions follow generically."""
@@ -57,6 +64,12 @@ class MembraneLaw:
 
     def dW_dI(self, I1, I2):  # pragma: no cover - abstract
         """(dW/dI1, dW/dI2)."""
+        raise NotImplementedError
+
+    def d2W_dI2(self, I1, I2):  # pragma: no cover - abstract
+        """Second derivatives (W11, W12, W22) = (d2W/dI1^2, d2W/dI1 dI2, d2W/dI2^2) of the
+        energy per reference area W(I1, I2), G units, arrays broadcast like I1 and I2.
+        They enter the tangent stiffness (:mod:`capsule_fem.membrane.tangent`)."""
         raise NotImplementedError
 
     # --- generic ---------------------------------------------------------------
@@ -107,6 +120,11 @@ class Skalak(MembraneLaw):
         I2 = np.asarray(I2, float)
         return 0.5 * (I1 + 1.0), 0.5 * (self.C * I2 - 1.0)
 
+    def d2W_dI2(self, I1, I2):
+        """(W11, W12, W22) = (1/2, 0, C/2): W is quadratic in the invariants."""
+        zero = _zero(I1, I2)
+        return 0.5 + zero, zero, 0.5 * self.C + zero
+
     def __repr__(self):
         return f"Skalak(C={self.C:g})"
 
@@ -130,6 +148,11 @@ class NeoHookean(MembraneLaw):
         I1 = np.asarray(I1, float)
         I2 = np.asarray(I2, float)
         return 0.5 + 0.0 * I1, -0.5 / (1.0 + I2) ** 2
+
+    def d2W_dI2(self, I1, I2):
+        """(W11, W12, W22) = (0, 0, 1/(1 + I2)^3): W is linear in I1."""
+        zero = _zero(I1, I2)
+        return zero, zero, 1.0 / (1.0 + np.asarray(I2, float)) ** 3 + zero
 
 
 class Tension(MembraneLaw):
@@ -162,6 +185,11 @@ class Tension(MembraneLaw):
     def dW_dI(self, I1, I2):
         I1 = np.asarray(I1, float)
         return 0.0 * I1, 0.5 * self.tension / np.sqrt(1.0 + np.asarray(I2, float))
+
+    def d2W_dI2(self, I1, I2):
+        """(W11, W12, W22) = (0, 0, -tension / (4 (1 + I2)^(3/2))): W = tension sqrt(1 + I2)."""
+        zero = _zero(I1, I2)
+        return zero, zero, -0.25 * self.tension / (1.0 + np.asarray(I2, float)) ** 1.5 + zero
 
     def __repr__(self):
         return f"Tension(tension={self.tension:g})"
