@@ -4,8 +4,8 @@ run: wall time, steps, velocity evaluations, GMRES iterations, the fraction of s
 cap set, and theta_bar, [eta], N1 over the last ``--window`` time units.
 
     .venv/bin/python benchmarks/implicit.py [--levels=2,3] [--t-end=30] [--window=10] \\
-        [--abm4-tol=1e-5] [--ros2-tol=1e-2] [--results=benchmarks/implicit_results.json] \\
-        [--work=/tmp/capsule_implicit]
+        [--abm4-tol=1e-5] [--ros2-tol=1e-2] [--schemes=abm4:1e-5,ros2:3e-3,ros34pw2:1e-3] \\
+        [--results=benchmarks/implicit_results.json] [--work=/tmp/capsule_implicit]
 
 Each level first runs both schemes to t = 0.2 (Numba's compile and cache load, not timed),
 then each to --t-end, abm4 in the compiled loop and ros2 in the Python loop (the loop it runs
@@ -63,25 +63,31 @@ def main(argv=None) -> None:
     p.add_argument("--window", type=float, default=10.0)
     p.add_argument("--abm4-tol", type=float, default=1e-5)
     p.add_argument("--ros2-tol", type=float, default=1e-2)
+    p.add_argument("--schemes", default=None,
+                   help="SCHEME:TOL,... (default abm4:ABM4_TOL,ros2:ROS2_TOL); the ratios are "
+                        "the first scheme's over each other's")
     p.add_argument("--results", type=Path, default=None)
     p.add_argument("--work", type=Path, default=Path("/tmp/capsule_implicit"))
     o = p.parse_args(argv)
+    spec = o.schemes or f"abm4:{o.abm4_tol!r},ros2:{o.ros2_tol!r}"
+    schemes = [(name, float(tol)) for name, tol in (item.split(":") for item in spec.split(","))]
     rows = []
     for level in (int(v) for v in o.levels.split(",")):
-        for scheme, tol in (("abm4", o.abm4_tol), ("ros2", o.ros2_tol)):
+        for scheme, tol in schemes:
             _run(level, scheme, tol, 0.2, o.work / "warm", 0.1)        # compile, not timed
-        pair = {scheme: _run(level, scheme, tol, o.t_end, o.work, o.window)
-                for scheme, tol in (("abm4", o.abm4_tol), ("ros2", o.ros2_tol))}
-        for r in pair.values():
+        runs = [_run(level, scheme, tol, o.t_end, o.work, o.window) for scheme, tol in schemes]
+        for r in runs:
             rows.append(r)
-            print(f"level {level} {r['scheme']:4s} tol {r['tolerance']:.0e}: {r['wall_s']:8.1f} s  "
+            print(f"level {level} {r['scheme']:8s} tol {r['tolerance']:.0e}: {r['wall_s']:8.1f} s  "
                   f"{r['steps']:7d} steps  {r['evaluations']:7d} evaluations  "
                   f"krylov {r['krylov_iterations']}  capped {100 * r['cap_fraction']:.1f} %  "
                   f"theta_bar {r['theta_bar']:.3f}  [eta] {r['eta']:.5f}  N1 {r['N1']:.5f}", flush=True)
-        a, b = pair["abm4"], pair["ros2"]
-        print(f"level {level}: abm4 / ros2 wall {a['wall_s'] / b['wall_s']:.2f}x, steps "
-              f"{a['steps'] / b['steps']:.2f}x; ros2 - abm4: theta_bar {b['theta_bar'] - a['theta_bar']:+.3f}, "
-              f"[eta] {b['eta'] - a['eta']:+.5f}, N1 {b['N1'] - a['N1']:+.5f}", flush=True)
+        a = runs[0]
+        for b in runs[1:]:
+            print(f"level {level}: {a['scheme']} / {b['scheme']} wall {a['wall_s'] / b['wall_s']:.2f}x, "
+                  f"steps {a['steps'] / b['steps']:.2f}x; {b['scheme']} - {a['scheme']}: theta_bar "
+                  f"{b['theta_bar'] - a['theta_bar']:+.3f}, [eta] {b['eta'] - a['eta']:+.5f}, "
+                  f"N1 {b['N1'] - a['N1']:+.5f}", flush=True)
     if o.results is not None:
         o.results.write_text(json.dumps(rows, indent=1) + "\n")
 

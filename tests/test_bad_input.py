@@ -104,7 +104,7 @@ SCENES = [
     ("dt-factor-subnormal", "[time]\ndt_factor = 5e-324\n", ["time.dt_factor", "underflows", ">= 1e-200"]),
     ("ca-subnormal", "[flow]\ncapillary_number = 5e-324\n", ["time.dt_factor", "flow.capillary_number"]),
     ("bending-dt-subnormal", "[time]\nbending_dt_factor = 1e-320\n", ["time.bending_dt_factor", "underflows"]),
-    ("scheme", "[time]\nscheme = 'rk4'\n", ["time.scheme", "'ab2', 'ab3', 'abm4', 'ros2' or 'rk2'"]),
+    ("scheme", "[time]\nscheme = 'rk4'\n", ["time.scheme", "'ab2', 'ab3', 'abm4', 'ros2', 'ros34pw2' or 'rk2'"]),
     ("volcorr-string", "[time]\nvolume_correction = 'yes'\n", ["time.volume_correction", "true | false"]),
     ("volcorr-int", "[time]\nvolume_correction = 1\n", ["time.volume_correction", "true | false"]),
     ("max-dt-negative", "[time]\nmax_dt = -1.0\n", ["time.max_dt", ">= 0"]),

@@ -60,7 +60,7 @@ def test_checkpoint_keeps_each_schemes_array_names(scheme, controlled, tmp_path)
 def test_the_time_loop_names_no_scheme():
     # capsule_fem/run/loop.py reads no scheme by name: no string constant is a scheme's name
     src = Path(capsule_fem.__file__).parent / "run" / "loop.py"
-    schemes = {"ab2", "ab3", "abm4", "ros2", "rk2"}
+    schemes = {"ab2", "ab3", "abm4", "ros2", "ros34pw2", "rk2"}
     found = [node.value for node in ast.walk(ast.parse(src.read_text()))
              if isinstance(node, ast.Constant) and isinstance(node.value, str)
              and node.value in schemes | {f"{s}_{k}" for s in schemes for k in ("v_prev2", "v_prev3")}]

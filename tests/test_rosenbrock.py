@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from capsule_fem.stepping.guards import InstabilityError
+from capsule_fem.stepping.ros34pw2 import ROS34PW2
 from capsule_fem.stepping.rosenbrock import GAMMA, ROS2, StepRejected
 
 # a linear system y' = A y + g(t), (n, 3) state: two fast decays and a slow one
@@ -44,9 +45,11 @@ def _exact(t, x0):
     return out
 
 
-def _integrate(h, ratio=1.0, t_end=1.0):
+def _integrate(h, ratio=1.0, t_end=1.0, method=ROS2, linear_rtol=None):
     f, stiff = _problem()
-    integ = ROS2()
+    integ = method()
+    if linear_rtol is not None:
+        integ.linear_rtol = linear_rtol
     integ.stiff = stiff(ratio)
     x0 = np.array([[1.0, 2.0, 3.0]])
     x, t = x0.copy(), 0.0
@@ -92,20 +95,21 @@ def test_l_stable_with_the_jacobian_and_stable_to_four_gamma():
 X_SLOW = np.array([[0.0, 0.0, 3.0]])   # near the slow manifold: the fast modes at rest
 
 
-def test_error_control_refuses_a_step_far_past_its_tolerance():
+@pytest.mark.parametrize("method,tolerance", [(ROS2, 1e-3), (ROS34PW2, 1e-6)])
+def test_error_control_refuses_a_step_far_past_its_tolerance(method, tolerance):
     f, stiff = _problem()
-    integ = ROS2(error_control=True)
+    integ = method(error_control=True)
     integ.stiff = stiff(1.0)
-    h, why = integ.propose(10.0, "shear", None, 1e-3)
+    h, why = integ.propose(10.0, "shear", None, tolerance)
     assert why == "start"
     with pytest.raises(StepRejected) as ei:
         integ.step(f, X_SLOW, 0.0, 0.5)
     assert 0.0 < ei.value.h < 0.5
-    # the refused step's first stage is kept: the retry evaluates f at its second stage and
+    # the refused step's first stage is kept: the retry evaluates f at its later stages and
     # at its end (the next step's first stage), not at its first again
     before = integ.evaluations
     integ.step(f, X_SLOW, 0.0, 1e-6)
-    assert integ.evaluations - before == 2
+    assert integ.evaluations - before == method.evaluations_per_step
 
 
 def test_history_round_trip_gives_the_same_next_step():

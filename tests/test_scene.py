@@ -74,7 +74,7 @@ def _toml(v):
     ({"membrane": {"law": "hooke"}}, "membrane.law", "'skalak', 'neo-hookean' or 'tension'"),
     ({"membrane": {"bending_modulus": -1.0}}, "membrane.bending_modulus", ">= 0"),
     ({"membrane": {"spontaneous_curvature": "flat"}}, "membrane.spontaneous_curvature", '"rest" or a number'),
-    ({"time": {"scheme": "rk4"}}, "time.scheme", "'ab2', 'ab3', 'abm4', 'ros2' or 'rk2'"),
+    ({"time": {"scheme": "rk4"}}, "time.scheme", "'ab2', 'ab3', 'abm4', 'ros2', 'ros34pw2' or 'rk2'"),
     ({"time": {"t_end": 0}}, "time.t_end", "> 0"),
     ({"time": {"volume_correction": "yes"}}, "time.volume_correction", "true | false"),
     ({"output": {"vtk_every": -1.0}}, "output.vtk_every", ">= 0"),

@@ -21,7 +21,7 @@ From the two:
   (:func:`capsule_fem.stepping.control.tolerance_caps`, below the measured limits of
   docs/reports/stability.md with a margin), or halved if it is already below; under error
   control a step the estimate set gets a tenfold tighter ``time.tolerance``.  Under the
-  linearly implicit ``ros2`` no cap is a stability limit: a failed step was too long for
+  linearly implicit ``ros2`` and ``ros34pw2`` no cap is a stability limit: a failed step was too long for
   accuracy, so the advice is a tighter tolerance (or, under the fixed rule, half the cap).
 """
 from __future__ import annotations

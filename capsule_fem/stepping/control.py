@@ -149,8 +149,8 @@ AB3_CAP_SCALE = 6.0 / 11.0
 # (docs/reports/stability.md section 7), so AB2's caps times the smallest ratio keep AB2's
 # margin to the limit
 ABM4_CAP_SCALE = 1.67
-# the linearly implicit ROS2 (capsule_fem.stepping.rosenbrock) has no explicit stability
-# limit: its caps are a safeguard far above the explicit ones, so that accuracy, not a cap,
+# the linearly implicit ROS2 and ROS34PW2 (capsule_fem.stepping.rosenbrock, .ros34pw2) have no explicit stability
+# limit: their caps are a safeguard far above the explicit ones, so that accuracy, not a cap,
 # sets its steps
 ROS2_CAP_SCALE = 1000.0
 # the largest cap factor a scene accepts (time.dt_factor, time.bending_dt_factor <= 1e3)
@@ -184,8 +184,10 @@ def viscosity_cap_scale(viscosity_ratio: float) -> float:
 
 def cap_scale(scheme: str) -> float:
     """The factor on AB2's error-controlled caps for a scheme: AB3_CAP_SCALE for "ab3",
-    ABM4_CAP_SCALE for "abm4", ROS2_CAP_SCALE for "ros2", else 1."""
-    return {"ab3": AB3_CAP_SCALE, "abm4": ABM4_CAP_SCALE, "ros2": ROS2_CAP_SCALE}.get(scheme, 1.0)
+    ABM4_CAP_SCALE for "abm4", ROS2_CAP_SCALE for the linearly implicit "ros2" and
+    "ros34pw2", else 1."""
+    return {"ab3": AB3_CAP_SCALE, "abm4": ABM4_CAP_SCALE, "ros2": ROS2_CAP_SCALE,
+            "ros34pw2": ROS2_CAP_SCALE}.get(scheme, 1.0)
 
 
 def tolerance_caps(viscosity_ratio: float = 1.0, scheme: str = "ab2") -> tuple[float, float]:

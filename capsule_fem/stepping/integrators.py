@@ -13,6 +13,9 @@ knows nothing of membranes, solvers, scenes or files.  One small interface,
 * ``"ros2"`` -- :class:`ROS2`, the linearly implicit Rosenbrock-W method of second order
   (:mod:`capsule_fem.stepping.rosenbrock`): steps set by accuracy, not by the membrane's
   stiffness; two evaluations and two linear solves a step;
+* ``"ros34pw2"`` -- :class:`ROS34PW2`, the third-order Rosenbrock-W method of Rang &
+  Angermann (:mod:`capsule_fem.stepping.ros34pw2`): four evaluations and four linear
+  solves a step, and an error estimate of second order, so longer steps at a given tolerance;
 * ``"rk2"`` -- :class:`RK2`, Heun's method, for comparison.
 
 AB2, AB3 and RK2 are defined in :mod:`capsule_fem.stepping.adams`, ABM4 with its Adams weights
@@ -23,16 +26,18 @@ from __future__ import annotations
 from .adams import AB2, AB3, RK2, Integrator, ab2_coefficients, ab3_coefficients
 from .guards import InstabilityError  # noqa: F401  (capsule_fem.dynamics.InstabilityError, before 0.2)
 from .pece import ABM4, ABM4_WINDOW, adams_weights  # noqa: F401
+from .ros34pw2 import ROS34PW2
 from .rosenbrock import ROS2, StepRejected
 
-__all__ = ["Integrator", "AB2", "AB3", "ABM4", "ROS2", "RK2", "StepRejected", "make_integrator", "ab2_coefficients",
+__all__ = ["Integrator", "AB2", "AB3", "ABM4", "ROS2", "ROS34PW2", "RK2", "StepRejected", "make_integrator", "ab2_coefficients",
            "ab3_coefficients", "adams_weights"]
 
 
 def make_integrator(scheme: str, error_control: bool = False) -> Integrator:
-    """``"ab2"``, ``"ab3"``, ``"abm4"``, ``"ros2"`` or ``"rk2"``; ``error_control`` (all but
-    RK2) keeps the history the error estimate needs (:mod:`capsule_fem.stepping.control`;
-    ROS2's own, :mod:`capsule_fem.stepping.rosenbrock`)."""
+    """``"ab2"``, ``"ab3"``, ``"abm4"``, ``"ros2"``, ``"ros34pw2"`` or ``"rk2"``;
+    ``error_control`` (all but RK2) keeps the history the error estimate needs
+    (:mod:`capsule_fem.stepping.control`; the Rosenbrock-W methods' own,
+    :mod:`capsule_fem.stepping.rosenbrock`)."""
     if scheme == "ab2":
         return AB2(error_control)
     if scheme == "ab3":
@@ -41,8 +46,10 @@ def make_integrator(scheme: str, error_control: bool = False) -> Integrator:
         return ABM4(error_control)
     if scheme == "ros2":
         return ROS2(error_control)
+    if scheme == "ros34pw2":
+        return ROS34PW2(error_control)
     if error_control:
-        raise ValueError('time.tolerance needs time.scheme = "ab2", "ab3", "abm4" or "ros2"')
+        raise ValueError('time.tolerance needs time.scheme = "ab2", "ab3", "abm4", "ros2" or "ros34pw2"')
     if scheme == "rk2":
         return RK2()
-    raise ValueError(f'time.scheme must be "ab2", "ab3", "abm4", "ros2" or "rk2", got {scheme!r}')
+    raise ValueError(f'time.scheme must be "ab2", "ab3", "abm4", "ros2", "ros34pw2" or "rk2", got {scheme!r}')

@@ -82,6 +82,10 @@ class ROS2(Integrator):
     interpolated_records_solve = True
     needs_jacobian = True
     checkpoint_names = {"h_next": "ros2_h_next"}
+    #: the diagonal of the stage matrices (I - gamma h W)
+    gamma = GAMMA
+    #: the error estimate per unit time grows like h ** estimate_power
+    estimate_power = 1
 
     def __init__(self, error_control: bool = False):
         super().__init__()
@@ -145,9 +149,10 @@ class ROS2(Integrator):
 
     # --------------------------------------------------------------- the step
     def _solve(self, W, r, h: float):
+        """k solving (I - gamma h W) k = r, by GMRES from k = r."""
         n = r.size
         shape = r.shape
-        a = GAMMA * h
+        a = self.gamma * h
 
         def matvec(v):
             v = np.asarray(v).reshape(shape)
@@ -170,12 +175,15 @@ class ROS2(Integrator):
                                    f"{self.linear_rtol:g} not reached)", 0.0)
         return k.reshape(shape)
 
-    def step(self, f, x, t, h):
+    def _begin(self, f, x, t):
+        """The step's start: the state as floats, f_n and W at x_n."""
         if self.stiff is None:
-            raise RuntimeError("ROS2.stiff (x -> (v -> W v)) is not set")
+            raise RuntimeError(f"{type(self).__name__}.stiff (x -> (v -> W v)) is not set")
         x = np.asarray(x, dtype=np.float64)
-        f0 = self._velocity(f, x, t, keep=True)
-        W = self.stiff(x)
+        return x, self._velocity(f, x, t, keep=True), self.stiff(x)
+
+    def step(self, f, x, t, h):
+        x, f0, W = self._begin(f, x, t)
         try:
             k1 = self._solve(W, f0, h)
             f1 = f(x + h * k1, t + h)
@@ -184,14 +192,23 @@ class ROS2(Integrator):
         except InstabilityError as exc:
             raise InstabilityError(exc.cause, t + h) from None
         x_new = x + (1.5 * h) * k1 + (0.5 * h) * k2
-        if self.error_control and self.tolerance > 0.0:
-            rate = 0.5 * _row_max(k1 + k2, self.error_rows)      # est / h
-            factor = SAFETY * self.tolerance / max(rate, 1e-300)
-            if rate > REJECT * self.tolerance:
-                raise StepRejected(h * max(SHRINK, factor), rate)
-            self.h_next = h * min(GROW, max(SHRINK, factor))
-        else:
+        self._control(lambda: 0.5 * _row_max(k1 + k2, self.error_rows), h)      # est / h
+        return self._finish(f, x, f0, x_new, t, h)
+
+    def _control(self, rate_of, h: float) -> None:
+        """Under error control, refuse the step (StepRejected) or set the next one from the
+        estimate per unit time ``rate_of()``, which grows like h ** estimate_power."""
+        if not (self.error_control and self.tolerance > 0.0):
             self.h_next = None
+            return
+        rate = rate_of()
+        factor = (SAFETY * self.tolerance / max(rate, 1e-300)) ** (1.0 / self.estimate_power)
+        if rate > REJECT * self.tolerance:
+            raise StepRejected(h * max(SHRINK, factor), rate)
+        self.h_next = h * min(GROW, max(SHRINK, factor))
+
+    def _finish(self, f, x, f0, x_new, t, h):
+        """f at the step's end, kept as the next step's f_n and for the dense output."""
         f_new = f(x_new, t + h)
         self.evaluations += 1
         self._pending = (x_new, t + h, f_new)

@@ -7,13 +7,17 @@ from typing import ClassVar
 
 from pydantic import BaseModel, ConfigDict, model_serializer
 
-__all__ = ["SceneError", "SHAPES", "LAWS", "FLOWS", "SCHEMES", "MAX_RECORDS", "TOO_DEEP",
+__all__ = ["SceneError", "SHAPES", "LAWS", "FLOWS", "SCHEMES", "IMPLICIT_SCHEMES", "ERROR_CONTROLLED_SCHEMES", "MAX_RECORDS", "TOO_DEEP",
            "os_error_reason"]
 
 SHAPES = ("sphere", "prolate", "oblate")
 LAWS = ("skalak", "neo-hookean", "tension")
 FLOWS = ("simple-shear", "planar-extension")
-SCHEMES = ("ab2", "ab3", "abm4", "ros2", "rk2")
+SCHEMES = ("ab2", "ab3", "abm4", "ros2", "ros34pw2", "rk2")
+# the linearly implicit schemes (elastic capsules only; no explicit stability limit)
+IMPLICIT_SCHEMES = ("ros2", "ros34pw2")
+# the schemes with an error estimate (time.tolerance > 0)
+ERROR_CONTROLLED_SCHEMES = ("ab2", "ab3", "abm4", "ros2", "ros34pw2")
 
 # the message for a TOML text nested deeper than the reader (tomllib recurses) can go
 TOO_DEEP = "arrays or inline tables nested too deeply"

@@ -7,7 +7,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
 
-from .base import MAX_RECORDS, SHAPES, SceneError, _e, _short
+from .base import IMPLICIT_SCHEMES, MAX_RECORDS, SHAPES, SceneError, _e, _short
 from .capsule import CapsuleSection
 from .errors import format_errors
 from .flow import FlowSection
@@ -76,9 +76,9 @@ def _check_interpolation(scene: "Scene", source: str) -> None:
     """output.interpolate_diagnostics needs the error controller's history (a tolerance),
     or ABM4, whose corrector gives it under the fixed rule."""
     if (scene.output.interpolate_diagnostics and not scene.time.tolerance > 0
-            and scene.time.scheme not in ("abm4", "ros2")):
+            and scene.time.scheme not in ("abm4",) + IMPLICIT_SCHEMES):
         raise SceneError(f"{source}: output.interpolate_diagnostics: true needs time.tolerance > 0 "
-                         "or time.scheme = \"abm4\" or \"ros2\" (the fixed rule of the "
+                         "or time.scheme = \"abm4\", \"ros2\" or \"ros34pw2\" (the fixed rule of the "
                          "Adams-Bashforth schemes lands a step on every record); allowed: false, "
                          "or set time.tolerance")
 
@@ -102,9 +102,9 @@ def _check_step_scale(scene: "Scene", source: str) -> None:
 
 
 def _check_implicit(scene: "Scene", source: str) -> None:
-    """time.scheme = "ros2" linearises an elastic membrane's load: not for a drop."""
-    if scene.time.scheme == "ros2" and scene.is_drop:
-        raise SceneError(f'{source}: time.scheme: "ros2" needs an elastic membrane (membrane.law '
+    """A linearly implicit time.scheme linearises an elastic membrane's load: not for a drop."""
+    if scene.time.scheme in IMPLICIT_SCHEMES and scene.is_drop:
+        raise SceneError(f'{source}: time.scheme: "{scene.time.scheme}" needs an elastic membrane (membrane.law '
                          f'"skalak" or "neo-hookean"), got membrane.law = "tension"; allowed with a '
                          f'drop: "ab2", "ab3", "abm4", "rk2"')
 

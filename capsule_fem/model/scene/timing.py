@@ -5,7 +5,7 @@ from typing import Any, Literal
 
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
-from .base import _non_negative, _positive, _Section
+from .base import ERROR_CONTROLLED_SCHEMES, _non_negative, _positive, _Section
 
 __all__ = ["TimeSection", "positive_tolerance"]
 
@@ -28,7 +28,7 @@ class TimeSection(_Section):
         description="Time step factor: dt = dt_factor Ca l_min, with l_min the shortest edge "
                     "of the current mesh (in units of a); 0.02 is the paper's value.",
         json_schema_extra={"allowed": "a finite number in (0, 1e3]"})
-    scheme: Literal["ab2", "ab3", "abm4", "ros2", "rk2"] = Field(
+    scheme: Literal["ab2", "ab3", "abm4", "ros2", "ros34pw2", "rk2"] = Field(
         "ab2",
         description="Time integrator: \"ab2\", variable-step second-order Adams-Bashforth (one "
                     "velocity evaluation per step); \"ab3\", third order (one evaluation, "
@@ -37,7 +37,9 @@ class TimeSection(_Section):
                     "a stability interval 1.93x AB2's); \"ros2\", the linearly implicit "
                     "second-order Rosenbrock-W method (two evaluations and two linear solves, "
                     "no explicit stability limit: steps set by accuracy; elastic capsules "
-                    "only); \"rk2\", Heun's method (two).")
+                    "only); \"ros34pw2\", the linearly implicit third-order Rosenbrock-W "
+                    "method (four evaluations and four linear solves, longer steps at a given "
+                    "accuracy than ros2; elastic capsules only); \"rk2\", Heun's method (two).")
     bending_dt_factor: float = Field(
         0.2,
         description="Cap from the bending stiffness: dt <= bending_dt_factor Ca l_min^3 / kB "
@@ -75,15 +77,16 @@ class TimeSection(_Section):
                     "of the node positions per unit time (AB3 - AB2 difference under scheme ab2, "
                     "AB4 - AB3 under ab3, there the median of its last 7 steps, the PECE error "
                     "from the fourth difference under abm4, the median of its last 9, the "
-                    "embedded first-order solution's difference under ros2; largest "
+                    "embedded first-order solution's difference under ros2, the embedded "
+                    "second-order one's under ros34pw2; largest "
                     "over the nodes), in units of a per 1/gammadot; dt_factor and "
                     "bending_dt_factor then cap the step (stability) and default to 0.08 and 0.4 "
                     "at viscosity_ratio 1 (x 6/11 under ab3, x 1.67 under abm4, x 1000 under "
-                    "ros2, a safeguard only), "
+                    "ros2 and ros34pw2, a safeguard only), "
                     "scaled with the viscosity ratio (x (1 + lambda) / 2 below 1, x (1 + 0.4 "
                     "(lambda - 1)) above, held from lambda 20 on). 0 = the fixed rule "
                     "dt = dt_factor Ca l_min.",
-        json_schema_extra={"allowed": "a finite number >= 0 (0 = fixed rule); needs scheme = \"ab2\", \"ab3\", \"abm4\" or \"ros2\""})
+        json_schema_extra={"allowed": "a finite number >= 0 (0 = fixed rule); needs scheme = \"ab2\", \"ab3\", \"abm4\", \"ros2\" or \"ros34pw2\""})
 
     @model_validator(mode="before")
     @classmethod
@@ -101,8 +104,8 @@ class TimeSection(_Section):
     @classmethod
     def _tol(cls, v: float, info: ValidationInfo) -> float:
         v = _non_negative(v, note=" (0 = fixed rule)")
-        if v > 0 and info.data.get("scheme", "ab2") not in ("ab2", "ab3", "abm4", "ros2"):
-            raise ValueError(f'> 0 needs scheme = "ab2", "ab3", "abm4" or "ros2" (the schemes '
+        if v > 0 and info.data.get("scheme", "ab2") not in ERROR_CONTROLLED_SCHEMES:
+            raise ValueError(f'> 0 needs scheme = "ab2", "ab3", "abm4", "ros2" or "ros34pw2" (the schemes '
                              f'with an error estimate), got scheme = "{info.data["scheme"]}"')
         return v
 
