@@ -7,7 +7,8 @@ tables, so a change of the code's table without the documentation fails here.  E
 is error-controlled: a mesh level and a ``time.tolerance`` per scheme, under the scheme's
 stability caps, with the diagnostics records interpolated (``output.interpolate_diagnostics
 = true``, performance report section 15) except where a scene turns the tolerance off.  A
-scene that names no scheme gets the fastest one at its mesh level (abm4 at every level);
+scene that names no scheme gets the fastest one at its mesh level (abm4 up to level 2,
+ros34pw2 from level 3);
 one that asks for a fixed rule (tolerance 0) gets the one-evaluation ab2.
 """
 from __future__ import annotations
@@ -35,12 +36,28 @@ DOCUMENTED_AB2 = {"draft": (2, 1e-5), "paper": (2, 1e-6), "converged": (3, 1e-6)
 DOCUMENTED_AB3 = {"draft": (2, 1e-4), "paper": (2, 1e-5), "converged": (3, 1e-5)}
 DOCUMENTED_ABM4 = {"draft": (2, 1e-3), "paper": (2, 1e-4), "converged": (3, 1e-5)}
 DOCUMENTED_BY_SCHEME = {"ab2": DOCUMENTED_AB2, "ab3": DOCUMENTED_AB3, "abm4": DOCUMENTED_ABM4}
-# a scene that names no scheme: the preset picks abm4 (docs/guide/speed-and-accuracy.md)
-DOCUMENTED = DOCUMENTED_ABM4
-# (dt_factor, bending_dt_factor) under a tolerance at lambda = 1: AB2's (0.08, 0.4), and
-# abm4's, 1.67 times those (docs/reports/stability.md section 7)
+# the linearly implicit ones (performance report sections 19 and 20): ros2's estimate is of
+# first order, ros34pw2's of second
+DOCUMENTED_ROS2 = {"draft": (2, 3e-2), "paper": (2, 1e-2), "converged": (3, 3e-3)}
+DOCUMENTED_ROS34PW2 = {"draft": (2, 1e-3), "paper": (2, 3e-4), "converged": (3, 1e-4)}
+DOCUMENTED_BY_SCHEME.update(ros2=DOCUMENTED_ROS2, ros34pw2=DOCUMENTED_ROS34PW2)
+# the scheme a preset runs at each mesh level when the scene names none: abm4 where it is the
+# fastest at the preset's accuracy, ros34pw2 from 642 nodes (docs/guide/speed-and-accuracy.md,
+# performance report section 20)
+PICKED = {0: "abm4", 1: "abm4", 2: "abm4", 3: "ros34pw2", 4: "ros34pw2", 5: "ros34pw2"}
+# a scene that names no scheme and no level: the preset's own level and the scheme picked there
+DOCUMENTED = {name: DOCUMENTED_BY_SCHEME[PICKED[level]][name]
+              for name, (level, _) in DOCUMENTED_ABM4.items()}
+# (dt_factor, bending_dt_factor) under a tolerance at lambda = 1: AB2's (0.08, 0.4), abm4's
+# 1.67 times those (docs/reports/stability.md section 7) and the implicit schemes' 1000 times,
+# a safeguard only (docs/theory.md, "The linearly implicit step")
 CAPS_AB2 = (0.08, 0.4)
-CAPS = (0.08 * 1.67, 0.4 * 1.67)
+CAPS_BY_SCHEME = {"abm4": (0.08 * 1.67, 0.4 * 1.67), "ros34pw2": (80.0, 400.0)}
+CAPS = CAPS_BY_SCHEME["abm4"]
+
+
+def _picked(name):
+    return PICKED[DOCUMENTED_ABM4[name][0]]
 
 
 @pytest.mark.parametrize("name", sorted(DOCUMENTED))
@@ -48,9 +65,9 @@ def test_preset_resolves_to_documented_values(name):
     s = parse_scene({"accuracy": name})
     level, tol = DOCUMENTED[name]
     assert s.accuracy == name
-    assert s.time.scheme == "abm4"
+    assert s.time.scheme == _picked(name)
     assert (s.capsule.mesh_level, s.time.tolerance) == (level, tol)
-    assert (s.time.dt_factor, s.time.bending_dt_factor) == pytest.approx(CAPS, rel=1e-12)
+    assert (s.time.dt_factor, s.time.bending_dt_factor) == pytest.approx(CAPS_BY_SCHEME[_picked(name)], rel=1e-12)
     assert s.output.interpolate_diagnostics is True
     # every other key keeps its default: the preset touches only what it documents
     d, base = scene_to_dict(s), scene_to_dict(Scene())
@@ -59,13 +76,6 @@ def test_preset_resolves_to_documented_values(name):
                        ("time", "bending_dt_factor"), ("time", "scheme"),
                        ("output", "interpolate_diagnostics")}
 
-
-# the scheme a preset runs at each mesh level when the scene names none: abm4 where it is the
-# fastest at the preset's accuracy, ros2 from 2562 nodes (docs/guide/speed-and-accuracy.md,
-# performance report section 19)
-PICKED = {0: "abm4", 1: "abm4", 2: "abm4", 3: "abm4", 4: "ros2", 5: "ros2"}
-DOCUMENTED_ROS2 = {"draft": (2, 3e-2), "paper": (2, 1e-2), "converged": (3, 3e-3)}
-DOCUMENTED_BY_SCHEME["ros2"] = DOCUMENTED_ROS2
 
 
 @pytest.mark.parametrize("level", sorted(PICKED))
@@ -137,7 +147,7 @@ def test_absent_preset_is_todays_behaviour():
 
 def test_explicit_keys_override_the_preset(tmp_path):
     s = parse_scene({"accuracy": "converged", "time": {"dt_factor": 0.01}})
-    assert (s.capsule.mesh_level, s.time.dt_factor, s.time.tolerance) == (3, 0.01, 1e-5)
+    assert (s.capsule.mesh_level, s.time.dt_factor, s.time.tolerance) == (3, 0.01, DOCUMENTED["converged"][1])
     s = parse_scene({"accuracy": "draft", "capsule": {"mesh_level": 3, "shape": "sphere"}})
     assert (s.capsule.mesh_level, s.time.tolerance, s.capsule.shape) == (3, 1e-3, "sphere")
     # tolerance 0 with an explicit dt_factor restores a fixed rule under a preset, which
@@ -154,7 +164,7 @@ def test_explicit_keys_override_the_preset(tmp_path):
     s = load_scene(p, overrides=["time.dt_factor=0.04"])
     assert (s.accuracy, s.capsule.mesh_level, s.time.dt_factor, s.time.t_end) == ("draft", 2, 0.04, 1.0)
     s = load_scene(p, overrides=["accuracy=converged"])
-    assert (s.accuracy, s.capsule.mesh_level, s.time.tolerance) == ("converged", 3, 1e-5)
+    assert (s.accuracy, s.capsule.mesh_level, s.time.tolerance) == ("converged", 3, DOCUMENTED["converged"][1])
     assert apply_overrides({}, ['accuracy="paper"']) == {"accuracy": "paper"}
 
 
@@ -167,8 +177,8 @@ def test_toml_round_trip_keeps_preset_and_values(name):
     # on the preset table staying the same)
     assert raw["accuracy"] == name
     assert (raw["capsule"]["mesh_level"], raw["time"]["tolerance"]) == DOCUMENTED[name]
-    assert (raw["time"]["dt_factor"], raw["time"]["bending_dt_factor"]) == pytest.approx(CAPS, rel=1e-12)
-    assert raw["time"]["scheme"] == "abm4"
+    assert (raw["time"]["dt_factor"], raw["time"]["bending_dt_factor"]) == pytest.approx(CAPS_BY_SCHEME[_picked(name)], rel=1e-12)
+    assert raw["time"]["scheme"] == _picked(name)
     back = scene_from_toml(text)
     assert back == s and back.accuracy == name
     assert scene_to_toml(back) == text

@@ -46,12 +46,14 @@ def test_stiff_matrix_holds_the_mesh_scale_jacobian(lam, bound):
     assert np.linalg.norm(wv - jv) / np.linalg.norm(jv) < bound
 
 
-def test_steps_are_set_by_accuracy_not_by_the_mesh(tmp_path):
-    # the explicit bending cap shrinks as l_min^3 (8x per level); ros2's caps do not bind and
-    # its step count at one tolerance moves little from level 1 to level 2
+@pytest.mark.parametrize("scheme,tolerance", [("ros2", 1e-2), ("ros34pw2", 1e-3)])
+def test_steps_are_set_by_accuracy_not_by_the_mesh(tmp_path, scheme, tolerance):
+    # the explicit bending cap shrinks as l_min^3 (8x per level); the implicit schemes' caps
+    # do not bind and their step count at one tolerance moves little from level 1 to level 2
     counts = {}
     for level in (1, 2):
-        s = run(parse_scene(_scene(level)), tmp_path / f"L{level}", quiet=True)
+        sc = _scene(level, time__scheme=scheme, time__tolerance=tolerance)
+        s = run(parse_scene(sc), tmp_path / f"L{level}", quiet=True)
         counts[level] = s["steps"]
         assert set(s["step_limits"]) <= {"start", "tolerance"}, s["step_limits"]
     assert counts[2] <= 2.0 * counts[1], counts

@@ -11,11 +11,11 @@ the stability caps ``dt_factor`` and ``bending_dt_factor`` then default to the
 error-controlled ones of :func:`capsule_fem.stepping.control.tolerance_caps`):
 
 =========  ==========  ====================================================================
-preset     mesh_level  tolerance (by scheme: ab2 / ab3 / abm4 / ros2)
+preset     mesh_level  tolerance (by scheme: ab2 / ab3 / abm4 / ros2 / ros34pw2)
 =========  ==========  ====================================================================
-draft      2           1e-5 / 1e-4 / 1e-3 / 3e-2
-paper      2           1e-6 / 1e-5 / 1e-4 / 1e-2  (the paper's resolution and total error)
-converged  3           1e-6 / 1e-5 / 1e-5 / 3e-3
+draft      2           1e-5 / 1e-4 / 1e-3 / 3e-2 / 1e-3
+paper      2           1e-6 / 1e-5 / 1e-4 / 1e-2 / 3e-4  (the paper's resolution and error)
+converged  3           1e-6 / 1e-5 / 1e-5 / 3e-3 / 1e-4
 =========  ==========  ====================================================================
 
 The tolerances per scheme reach the same accuracy: a higher order's error per unit time
@@ -29,10 +29,12 @@ Which scheme a preset runs
 --------------------------
 A scene that names ``time.scheme`` gets that scheme.  A scene that names none gets the
 fastest scheme that meets the preset's accuracy at the scene's mesh level,
-:func:`preset_scheme`: ``abm4`` up to mesh level 3 (at the "paper" preset on the paper's
+:func:`preset_scheme`: ``abm4`` up to mesh level 2 (at the "paper" preset on the paper's
 heaviest case it takes 3.3x fewer velocity evaluations than ``ab2`` for the same [eta] and
-N1, section 18), the linearly implicit ``ros2`` from level 4, where the explicit bending cap
-(~ l_min^3) sets abm4's steps and ros2 at the same accuracy runs faster (section 19).  A scene that sets ``time.tolerance = 0`` asks for a fixed rule,
+N1, section 18, and ran it to t = 1000 2.6x faster than ``ros34pw2``, section 20), the
+linearly implicit third-order ``ros34pw2`` from level 3, where the explicit bending cap
+(~ l_min^3) sets abm4's steps (at 642 nodes, t = 300, "converged": 1.24x faster than
+``abm4`` at the same accuracy, section 20).  A scene that sets ``time.tolerance = 0`` asks for a fixed rule,
 where the cheapest step is the one-evaluation ``ab2``.  The paper's example scenes
 (``examples/paper/``) name ``scheme = "ab2"`` and no preset: they reproduce its method.
 """
@@ -65,7 +67,12 @@ ACCURACY_PRESETS = {
 # a tenfold margin under both.  ROS2: its estimate is that of the embedded first-order
 # solution, so its tolerances are looser; on that case at 642 and 2562 nodes, 3e-3 gave
 # theta_bar, [eta] and N1 within 0.003 deg, 3e-5 and 0.1 % of abm4's at 1e-5, 1e-2 within
-# 0.034 deg, 5e-5 and 0.4 %, 3e-2 within 0.3 deg, 8e-4 and 1.3 % (section 19).
+# 0.034 deg, 5e-5 and 0.4 %, 3e-2 within 0.3 deg, 8e-4 and 1.3 % (section 19).  ROS34PW2:
+# its estimate is of second order; on that case at 642 nodes to t = 300 (theta_bar still
+# drifting there, so the errors accumulate), 1e-4 gave theta_bar, [eta] and N1 within
+# 0.09 deg, 0.09 % and 0.01 % of abm4 at 1e-5 (inside [eta]'s and N1's standard errors,
+# 0.4 % and 1.2 %), 3e-4 within 0.40 deg, 0.39 % and 0.09 %, 1e-3 within 0.88 deg, 1.5 % and
+# 1.3 % (section 20).
 SCHEME_PRESETS = {"ab3": {"draft": {"time": {"tolerance": 1e-4}},
                           "paper": {"time": {"tolerance": 1e-5}},
                           "converged": {"time": {"tolerance": 1e-5}}},
@@ -74,10 +81,13 @@ SCHEME_PRESETS = {"ab3": {"draft": {"time": {"tolerance": 1e-4}},
                            "converged": {"time": {"tolerance": 1e-5}}},
                   "ros2": {"draft": {"time": {"tolerance": 3e-2}},
                            "paper": {"time": {"tolerance": 1e-2}},
-                           "converged": {"time": {"tolerance": 3e-3}}}}
+                           "converged": {"time": {"tolerance": 3e-3}}},
+                  "ros34pw2": {"draft": {"time": {"tolerance": 1e-3}},
+                               "paper": {"time": {"tolerance": 3e-4}},
+                               "converged": {"time": {"tolerance": 1e-4}}}}
 # the scheme a preset runs when the scene names none: ((lowest mesh level, scheme), ...),
 # the last entry whose level the scene's mesh_level reaches wins (preset_scheme)
-PRESET_SCHEMES = ((0, "abm4"), (4, "ros2"))
+PRESET_SCHEMES = ((0, "abm4"), (3, "ros34pw2"))
 # the scheme of a fixed rule (time.tolerance = 0) when the scene names none: at a given
 # step the cheapest, one velocity evaluation a step
 FIXED_RULE_SCHEME = "ab2"
