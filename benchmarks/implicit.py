@@ -5,11 +5,16 @@ cap set, and theta_bar, [eta], N1 over the last ``--window`` time units.
 
     .venv/bin/python benchmarks/implicit.py [--levels=2,3] [--t-end=30] [--window=10] \\
         [--abm4-tol=1e-5] [--ros2-tol=1e-2] [--schemes=abm4:1e-5,ros2:3e-3,ros34pw2:1e-3] \\
-        [--results=benchmarks/implicit_results.json] [--work=/tmp/capsule_implicit]
+        [--reference=ros34pw2:1e-6] [--results=benchmarks/implicit_results.json] \\
+        [--work=/tmp/capsule_implicit]
 
-Each level first runs both schemes to t = 0.2 (Numba's compile and cache load, not timed),
-then each to --t-end, abm4 in the compiled loop and ros2 in the Python loop (the loop it runs
-in).  The ratios printed are abm4's over ros2's, from the same process.  docs/reports/
+Each level first runs every scheme to t = 0.2 (Numba's compile and cache load, not timed),
+then each to --t-end, the explicit schemes in the compiled loop and the implicit ones in the
+Python loop (the loop each runs in).  The ratios printed are the first scheme's over each
+other's, from the same process; wall and CPU seconds are both given (with NUMBA_NUM_THREADS=1
+the CPU seconds are one core's work, which other jobs on a shared machine do not inflate).
+With --reference, a run at a tight tolerance per level gives the time-converged values, and
+each run's errors against it make the speed-accuracy map per level.  docs/reports/
 performance.md records what it printed, with the date and the machine.
 """
 from __future__ import annotations
@@ -37,17 +42,17 @@ def _run(level, scheme, tol, t_end, work: Path, window: float) -> dict:
     from capsule_fem.post.rheology import stress_components
     from capsule_fem.rundir.diagnostics import read_diagnostics
     from capsule_fem.run.runner import run
-    out = work / f"L{level}_{scheme}"
-    w0 = time.perf_counter()
+    out = work / f"L{level}_{scheme}_{tol:g}"
+    w0, c0 = time.perf_counter(), time.process_time()
     s = run(_scene(level, scheme, tol, t_end), out, quiet=True, force=True)
-    wall = time.perf_counter() - w0
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     d = read_diagnostics(out / "diagnostics.h5")
     t = np.asarray(d["t"])
     last = t >= t[-1] - window
     stress = stress_components(np.asarray(d["particle_stress"]))
     limits = s.get("step_limits", {})
     capped = sum(v for k, v in limits.items() if k in ("shear", "bending", "max_dt"))
-    return {"level": level, "scheme": scheme, "tolerance": tol, "wall_s": wall,
+    return {"level": level, "scheme": scheme, "tolerance": tol, "wall_s": wall, "cpu_s": cpu,
             "steps": int(s["steps"]), "evaluations": int(s["velocity_evaluations_this_segment"]),
             "krylov_iterations": s.get("krylov_iterations"), "rejected": s.get("rejected_steps"),
             "cap_fraction": capped / max(sum(limits.values()), 1),
@@ -66,28 +71,43 @@ def main(argv=None) -> None:
     p.add_argument("--schemes", default=None,
                    help="SCHEME:TOL,... (default abm4:ABM4_TOL,ros2:ROS2_TOL); the ratios are "
                         "the first scheme's over each other's")
+    p.add_argument("--reference", default=None,
+                   help="SCHEME:TOL run at each level as the time-converged reference: each "
+                        "run's theta_bar, [eta] and N1 are then printed as errors against it")
     p.add_argument("--results", type=Path, default=None)
     p.add_argument("--work", type=Path, default=Path("/tmp/capsule_implicit"))
     o = p.parse_args(argv)
     spec = o.schemes or f"abm4:{o.abm4_tol!r},ros2:{o.ros2_tol!r}"
-    schemes = [(name, float(tol)) for name, tol in (item.split(":") for item in spec.split(","))]
+
+    def parse(text):
+        return [(name, float(tol)) for name, tol in (item.split(":") for item in text.split(","))]
+    schemes = parse(spec)
+    reference = parse(o.reference)[0] if o.reference else None
     rows = []
     for level in (int(v) for v in o.levels.split(",")):
-        for scheme, tol in schemes:
+        for scheme, tol in dict.fromkeys(schemes + ([reference] if reference else [])):
             _run(level, scheme, tol, 0.2, o.work / "warm", 0.1)        # compile, not timed
+        ref = _run(level, *reference, o.t_end, o.work, o.window) if reference else None
         runs = [_run(level, scheme, tol, o.t_end, o.work, o.window) for scheme, tol in schemes]
-        for r in runs:
-            rows.append(r)
-            print(f"level {level} {r['scheme']:8s} tol {r['tolerance']:.0e}: {r['wall_s']:8.1f} s  "
-                  f"{r['steps']:7d} steps  {r['evaluations']:7d} evaluations  "
+        for r in runs + ([ref] if ref else []):
+            if ref is not None:
+                r["error"] = {k: r[k] - ref[k] for k in ("theta_bar", "eta", "N1")}
+            rows.append(dict(r, reference=r is ref))
+            tag = "  (reference)" if r is ref else ""
+            errs = "" if ref is None or r is ref else (
+                f"  errors: theta_bar {r['error']['theta_bar']:+.2e} deg, [eta] "
+                f"{r['error']['eta'] / ref['eta']:+.1e}, N1 {r['error']['N1'] / ref['N1']:+.1e} (relative)")
+            print(f"level {level} {r['scheme']:8s} tol {r['tolerance']:.0e}: {r['wall_s']:8.1f} s wall "
+                  f"{r['cpu_s']:8.1f} s cpu  {r['steps']:7d} steps  {r['evaluations']:7d} evaluations  "
                   f"krylov {r['krylov_iterations']}  capped {100 * r['cap_fraction']:.1f} %  "
-                  f"theta_bar {r['theta_bar']:.3f}  [eta] {r['eta']:.5f}  N1 {r['N1']:.5f}", flush=True)
+                  f"theta_bar {r['theta_bar']:.3f}  [eta] {r['eta']:.5f}  N1 {r['N1']:.5f}{errs}{tag}",
+                  flush=True)
         a = runs[0]
         for b in runs[1:]:
             print(f"level {level}: {a['scheme']} / {b['scheme']} wall {a['wall_s'] / b['wall_s']:.2f}x, "
-                  f"steps {a['steps'] / b['steps']:.2f}x; {b['scheme']} - {a['scheme']}: theta_bar "
-                  f"{b['theta_bar'] - a['theta_bar']:+.3f}, [eta] {b['eta'] - a['eta']:+.5f}, "
-                  f"N1 {b['N1'] - a['N1']:+.5f}", flush=True)
+                  f"cpu {a['cpu_s'] / b['cpu_s']:.2f}x, steps {a['steps'] / b['steps']:.2f}x; "
+                  f"{b['scheme']} - {a['scheme']}: theta_bar {b['theta_bar'] - a['theta_bar']:+.3f}, "
+                  f"[eta] {b['eta'] - a['eta']:+.5f}, N1 {b['N1'] - a['N1']:+.5f}", flush=True)
     if o.results is not None:
         o.results.write_text(json.dumps(rows, indent=1) + "\n")
 
