@@ -169,3 +169,20 @@ def test_a_drop_is_refused_in_one_line():
         parse_scene({"membrane": {"law": "tension"}, "time": {"scheme": "ros34pw2"}}, source="s.toml")
     msg = str(ei.value)
     assert "\n" not in msg and msg.startswith("s.toml: time.scheme:") and '"ros34pw2"' in msg
+
+
+@pytest.mark.parametrize("changes", [{"flow__viscosity_ratio": 0.01}, {"flow__viscosity_ratio": 1e4},
+                                     {"flow__capillary_number": 0.005}, {"flow__capillary_number": 10.0},
+                                     {"membrane__bending_modulus": 5.0}],
+                         ids=["lambda=0.01", "lambda=1e4", "Ca=0.005", "Ca=10", "kB=5"])
+def test_stable_at_the_extremes_of_the_parameters(tmp_path, changes):
+    # W leaves out the double layer's (I - kappa D)^-1, so it is furthest from the Jacobian at
+    # the extreme viscosity ratios (measured at level 2 along node noise: |J v| / |W v| = 0.94 at
+    # lambda 0.01, 7.7 at 1000, where W itself is small, 2 / (1 + lambda)); the stiffest loads
+    # are a small Ca and a large kB.  The run reaches t = 1 with every step set by the tolerance
+    # and at most 10 % refused (a W outside the method's stable range makes the stiff modes grow,
+    # and the controller would refuse step after step)
+    s = run(parse_scene(_scene(**changes)), tmp_path, quiet=True)
+    assert s["t_final"] == pytest.approx(1.0)
+    assert set(s["step_limits"]) <= {"start", "tolerance"}, s["step_limits"]
+    assert s["rejected_steps"] <= 0.1 * s["steps"], s
