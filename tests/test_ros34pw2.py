@@ -186,3 +186,11 @@ def test_stable_at_the_extremes_of_the_parameters(tmp_path, changes):
     assert s["t_final"] == pytest.approx(1.0)
     assert set(s["step_limits"]) <= {"start", "tolerance"}, s["step_limits"]
     assert s["rejected_steps"] <= 0.1 * s["steps"], s
+
+
+@pytest.mark.parametrize("scheme,level,tolerance", [("ros34pw2", 2, 1e-6), ("ros2", 1, 1e-4)])
+def test_a_refused_step_is_taken_again_shorter(tmp_path, scheme, level, tolerance):
+    # tolerances at which one step of the run is refused (measured: 1 of 175 and 1 of 2162):
+    # the time loop takes it again at the shorter step and the run reaches its end
+    s = run(parse_scene(_scene(level, time__scheme=scheme, time__tolerance=tolerance)), tmp_path, quiet=True)
+    assert s["rejected_steps"] >= 1 and s["t_final"] == pytest.approx(1.0)

@@ -105,6 +105,8 @@ def test_error_control_refuses_a_step_far_past_its_tolerance(method, tolerance):
     with pytest.raises(StepRejected) as ei:
         integ.step(f, X_SLOW, 0.0, 0.5)
     assert 0.0 < ei.value.h < 0.5
+    # the loop retries at the step propose() gives: the shorter one, not the refused one
+    assert integ.propose(10.0, "shear", None, tolerance) == (ei.value.h, "tolerance")
     # the refused step's first stage is kept: the retry evaluates f at its later stages and
     # at its end (the next step's first stage), not at its first again
     before = integ.evaluations

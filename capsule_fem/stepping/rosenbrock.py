@@ -204,7 +204,9 @@ class ROS2(Integrator):
         rate = rate_of()
         factor = (SAFETY * self.tolerance / max(rate, 1e-300)) ** (1.0 / self.estimate_power)
         if rate > REJECT * self.tolerance:
-            raise StepRejected(h * max(SHRINK, factor), rate)
+            # the loop takes the step again from the same state at the step propose() gives
+            self.h_next = h * max(SHRINK, factor)
+            raise StepRejected(self.h_next, rate)
         self.h_next = h * min(GROW, max(SHRINK, factor))
 
     def _finish(self, f, x, f0, x_new, t, h):
