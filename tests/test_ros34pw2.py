@@ -194,3 +194,21 @@ def test_a_refused_step_is_taken_again_shorter(tmp_path, scheme, level, toleranc
     # the time loop takes it again at the shorter step and the run reaches its end
     s = run(parse_scene(_scene(level, time__scheme=scheme, time__tolerance=tolerance)), tmp_path, quiet=True)
     assert s["rejected_steps"] >= 1 and s["t_final"] == pytest.approx(1.0)
+
+
+def test_a_linear_solve_that_fails_stops_the_run_with_its_cause(tmp_path, monkeypatch, capsys):
+    # the contract of every guard (docs/theory.md, "Guards"): exit 3, the cause named in one
+    # line, the last good state saved.  GMRES held to one iteration per restart, two restarts,
+    # cannot reach a relative residual of 1e-10 on a capsule's stiff system at a step of 1/8
+    import capsule_fem.stepping.rosenbrock as ros
+    from capsule_fem.cli.main import main
+    from capsule_fem.model.scene import scene_to_toml
+    monkeypatch.setattr(ros, "MAX_ITERATIONS", 1)
+    monkeypatch.setattr(ros, "RESTART", 1)
+    monkeypatch.setattr(ros, "LINEAR_RTOL", 1e-10)
+    scene = tmp_path / "s.toml"
+    scene.write_text(scene_to_toml(parse_scene(_fixed_step(1 / 8, "ros34pw2"))))
+    assert main(["run", str(scene), "--out", str(tmp_path / "run"), "--quiet"]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "linear solve of the implicit step did not converge" in err[0]
+    assert (tmp_path / "run" / "last_good.npz").exists()
