@@ -134,16 +134,22 @@ class ReferenceSurface:
         return u[self.basis.nodal_dofs].T.copy()
 
 
-def _piola(F, law):
-    """First Piola-Kirchhoff tension and the invariants from the field F (3, 3, ...)."""
+def strain(F):
+    """C = F^T F, the invariants I1 and I2 and the 2-D adjugate tr C 1 - C of C in the
+    tangent plane (Cayley-Hamilton), from the field F (3, 3, ...)."""
     C = np.einsum("ki...,kj...->ij...", F, F)
     trC = C[0, 0] + C[1, 1] + C[2, 2]
     trC2 = np.einsum("ij...,ji...->...", C, C)
     I1 = trC - 2.0
     I2 = 0.5 * (trC * trC - trC2) - 1.0
-    W1, W2 = law.dW_dI(I1, I2)
     eye = np.eye(3).reshape(3, 3, *([1] * (F.ndim - 2)))
-    adjC = trC * eye - C  # the 2-D adjugate of C in the tangent plane (Cayley-Hamilton)
+    return C, I1, I2, trC * eye - C
+
+
+def _piola(F, law):
+    """First Piola-Kirchhoff tension and the invariants from the field F (3, 3, ...)."""
+    _, I1, I2, adjC = strain(F)
+    W1, W2 = law.dW_dI(I1, I2)
     P = 2.0 * W1 * F + 2.0 * W2 * np.einsum("ik...,kj...->ij...", F, adjC)
     return P, I1, I2
 

@@ -46,7 +46,7 @@ from capsule_fem.mesh.topology import edges
 
 from . import _kernels as _k
 from .bending import BENDING_FORCES
-from .fem import ReferenceSurface
+from .fem import ReferenceSurface, strain
 
 __all__ = ["FD_STEP", "SparsePlusLowRank", "elastic_tangent", "force_density_jacobian",
            "greedy_colours", "load_pattern"]
@@ -89,13 +89,9 @@ def elastic_tangent(ref: ReferenceSurface, x, law) -> sp.csr_matrix:
     R = :func:`~capsule_fem.membrane.fem.elastic_residual` at the positions x (N, 3), G units
     (force per length); the elastic nodal force changes by ``-K @ dx.ravel()``."""
     F = ref.basis.interpolate(ref.dof_vector(x)).grad          # (3, 3, M, nq)
-    C = np.einsum("ki...,kj...->ij...", F, F)
-    trC = C[0, 0] + C[1, 1] + C[2, 2]
-    I1 = trC - 2.0
-    I2 = 0.5 * (trC * trC - np.einsum("ij...,ji...->...", C, C)) - 1.0
+    _, I1, I2, adj = strain(F)
     W1, W2 = law.dW_dI(I1, I2)
     W11, W12, W22 = law.d2W_dI2(I1, I2)
-    adj = trC * np.eye(3).reshape(3, 3, 1, 1) - C
     K = asm(_second_variation(F, _mat(F, adj), adj, 2.0 * W1, 2.0 * W2, W11, W12, W22),
             ref.basis)
     p = _dof_order(ref)
