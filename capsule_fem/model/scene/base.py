@@ -19,6 +19,12 @@ IMPLICIT_SCHEMES = ("ros2", "ros34pw2")
 # the schemes with an error estimate (time.tolerance > 0)
 ERROR_CONTROLLED_SCHEMES = ("ab2", "ab3", "abm4", "ros2", "ros34pw2")
 
+
+def _either(names) -> str:
+    """'"a", "b" or "c"': the names quoted, for a message."""
+    quoted = [f'"{n}"' for n in names]
+    return quoted[0] if len(quoted) == 1 else ", ".join(quoted[:-1]) + " or " + quoted[-1]
+
 # the message for a TOML text nested deeper than the reader (tomllib recurses) can go
 TOO_DEEP = "arrays or inline tables nested too deeply"
 

@@ -7,7 +7,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
 
-from .base import IMPLICIT_SCHEMES, MAX_RECORDS, SHAPES, SceneError, _e, _short
+from .base import IMPLICIT_SCHEMES, MAX_RECORDS, SCHEMES, SHAPES, SceneError, _e, _either, _short
 from .capsule import CapsuleSection
 from .errors import format_errors
 from .flow import FlowSection
@@ -72,13 +72,18 @@ def _check_record_counts(scene: "Scene", source: str) -> None:
                              f"output.{key} >= {t_end / most:.3g}")
 
 
+# the schemes whose fixed rule leaves a polynomial between steps (ABM4's corrector, the
+# Rosenbrock-W methods' Hermite output), so records need not land on steps
+_LAND_FREE = ("abm4",) + IMPLICIT_SCHEMES
+
+
 def _check_interpolation(scene: "Scene", source: str) -> None:
     """output.interpolate_diagnostics needs the error controller's history (a tolerance),
-    or ABM4, whose corrector gives it under the fixed rule."""
+    or a scheme of _LAND_FREE, whose step gives it under the fixed rule."""
     if (scene.output.interpolate_diagnostics and not scene.time.tolerance > 0
-            and scene.time.scheme not in ("abm4",) + IMPLICIT_SCHEMES):
+            and scene.time.scheme not in _LAND_FREE):
         raise SceneError(f"{source}: output.interpolate_diagnostics: true needs time.tolerance > 0 "
-                         "or time.scheme = \"abm4\", \"ros2\" or \"ros34pw2\" (the fixed rule of the "
+                         f"or time.scheme = {_either(_LAND_FREE)} (the fixed rule of the "
                          "Adams-Bashforth schemes lands a step on every record); allowed: false, "
                          "or set time.tolerance")
 
@@ -104,9 +109,10 @@ def _check_step_scale(scene: "Scene", source: str) -> None:
 def _check_implicit(scene: "Scene", source: str) -> None:
     """A linearly implicit time.scheme linearises an elastic membrane's load: not for a drop."""
     if scene.time.scheme in IMPLICIT_SCHEMES and scene.is_drop:
+        explicit = ", ".join(f'"{s}"' for s in SCHEMES if s not in IMPLICIT_SCHEMES)
         raise SceneError(f'{source}: time.scheme: "{scene.time.scheme}" needs an elastic membrane (membrane.law '
                          f'"skalak" or "neo-hookean"), got membrane.law = "tension"; allowed with a '
-                         f'drop: "ab2", "ab3", "abm4", "rk2"')
+                         f'drop: {explicit}')
 
 
 def _check_rest_analytic(scene: "Scene", source: str) -> None:

@@ -5,7 +5,7 @@ from typing import Any, Literal
 
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
-from .base import ERROR_CONTROLLED_SCHEMES, _non_negative, _positive, _Section
+from .base import ERROR_CONTROLLED_SCHEMES, _either, _non_negative, _positive, _Section
 
 __all__ = ["TimeSection", "positive_tolerance"]
 
@@ -105,7 +105,7 @@ class TimeSection(_Section):
     def _tol(cls, v: float, info: ValidationInfo) -> float:
         v = _non_negative(v, note=" (0 = fixed rule)")
         if v > 0 and info.data.get("scheme", "ab2") not in ERROR_CONTROLLED_SCHEMES:
-            raise ValueError(f'> 0 needs scheme = "ab2", "ab3", "abm4", "ros2" or "ros34pw2" (the schemes '
+            raise ValueError(f'> 0 needs scheme = {_either(ERROR_CONTROLLED_SCHEMES)} (the schemes '
                              f'with an error estimate), got scheme = "{info.data["scheme"]}"')
         return v
 
