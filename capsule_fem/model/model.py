@@ -277,6 +277,15 @@ class Model:
             return scale * single_layer(x, kv)
         return apply
 
+    def stiff_preconditioner(self, state, a: float):
+        """v -> approximately (I - a W)^-1 v, flattened, for W of :meth:`stiff_jacobian` at
+        ``state`` (capsule_fem.model.preconditioner), or None where it cannot be formed."""
+        from .preconditioner import local_mobility_preconditioner
+
+        x = np.array(self.nodes(state), dtype=np.float64)
+        scale = 2.0 / (1.0 + self.viscosity_ratio) / self.capillary_number
+        return local_mobility_preconditioner(self.membrane, x, self.triangles, scale, a)
+
     def project_markers(self, state) -> np.ndarray:
         """Drop only: put the separately tracked markers back onto the discrete surface
         (their P1-interpolated velocity lets them drift off it by the chord error, about

@@ -90,6 +90,7 @@ class Segment:
         self.integ = make_integrator(sc.time.scheme, error_control=self.tolerance > 0)
         if self.integ.needs_jacobian:     # a linearly implicit scheme: the model's stiff part
             self.integ.stiff = model.stiff_jacobian
+            self.integ.precondition = model.stiff_preconditioner
         if self.tolerance > 0:
             # the error norm over the membrane nodes: a drop's separately tracked markers
             # are passive (and re-projected onto the surface after every step)

@@ -32,7 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from .guards import InstabilityError
-from .rosenbrock import ROS2, _row_max
+from .rosenbrock import ROS2, _checkpoint_names, _row_max
 
 __all__ = ["ALPHA", "B_EMBEDDED", "GAMMA", "GAMMA_MATRIX", "ROS34PW2", "B"]
 
@@ -69,7 +69,7 @@ class ROS34PW2(ROS2):
     name = "ros34pw2"
     order = 3
     evaluations_per_step = 4
-    checkpoint_names = {"h_next": "ros34pw2_h_next"}
+    checkpoint_names = _checkpoint_names("ros34pw2")
     gamma = GAMMA
     estimate_power = 2
 

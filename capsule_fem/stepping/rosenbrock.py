@@ -15,7 +15,16 @@ need only capture the stiff part of the Jacobian to within a factor of a few.  T
 gives W as ``stiff(x)``: a function returning v -> W v at the state x (for a capsule the
 mobility times the tangent stiffness of the membrane load, capsule_fem.model.model).  Each
 stage's linear system is solved by GMRES (matrix-free, restarted; ``linear_rtol``) from its
-right-hand side, so no matrix is formed, stored or factorised.
+right-hand side (no dense matrix is formed), right-preconditioned when the caller also
+gives ``precondition``: a function (x, a) -> (v -> P^-1 v) approximating (I - a W)^-1 (for a
+capsule a sparse incomplete LU, capsule_fem.model.preconditioner).  The preconditioner is built at a step's start state and
+kept while it works: it is built again when a = gamma h has moved by more than PC_RATIO from
+its own, or when a solve took more than PC_REFRESH_ITERATIONS iterations.  Where it was built
+(its state and a) and the last solve's iterations go into the history, so a resumed run builds
+the same one and stays bit for bit the run that was not interrupted.  A run starts without
+one and builds its first only after a solve of more than PC_START_ITERATIONS iterations: where
+GMRES converges in a few iterations unaided (up to 642 nodes on the paper's cases) building
+and applying the factorisation costs more than it saves.
 
 Error control (``time.tolerance > 0``): the embedded first-order solution x_n + h k1
 differs from x_{n+1} by ``est = (h / 2) |k1 + k2|`` (largest over the rows), and the
@@ -56,6 +65,21 @@ START_STEP = 1e-3
 LINEAR_RTOL = 1e-4
 RESTART = 40
 MAX_ITERATIONS = 400
+# the preconditioner is built again when gamma h leaves [1 / PC_RATIO, PC_RATIO] times the
+# gamma h it was built for, or after a solve of more than PC_REFRESH_ITERATIONS iterations
+# (a fresh one takes 2-5 at 642 and 2562 nodes on the paper's heaviest case; performance
+# report, section 21)
+PC_RATIO = 1.5
+PC_REFRESH_ITERATIONS = 8
+# no preconditioner until a solve takes more than this: unaided, the stage solves of that case
+# took at most 10 iterations at 642 nodes (where the preconditioner made the run 5-10 % slower)
+# and 15 on average at 2562 nodes (where it made it 18 % faster)
+PC_START_ITERATIONS = 12
+
+
+def _checkpoint_names(scheme: str) -> dict:
+    return {"h_next": f"{scheme}_h_next", "pc_x": f"{scheme}_pc_x", "pc_a": f"{scheme}_pc_a",
+            "pc_its": f"{scheme}_pc_its"}
 
 
 class StepRejected(RuntimeError):
@@ -81,7 +105,7 @@ class ROS2(Integrator):
     can_interpolate = True
     interpolated_records_solve = True
     needs_jacobian = True
-    checkpoint_names = {"h_next": "ros2_h_next"}
+    checkpoint_names = _checkpoint_names("ros2")
     #: the diagonal of the stage matrices (I - gamma h W)
     gamma = GAMMA
     #: the error estimate per unit time grows like h ** estimate_power
@@ -92,12 +116,17 @@ class ROS2(Integrator):
         self.error_control = error_control
         self.error_rows = None
         self.stiff = None
+        self.precondition = None       # (x, a) -> (v -> P^-1 v), or None: no preconditioner
         self.linear_rtol = LINEAR_RTOL
         self.tolerance = 0.0
         self.h_next = None
         self.krylov_iterations = 0     # GMRES iterations over the run (all stages)
         self._pending = None           # (x, t, f(x, t)) to use as the next step's f_n
         self._dense = None             # (x_n, f_n, x_{n+1}, f_{n+1}, h) of the last step
+        self._x_step = None            # the state the step in progress started from
+        self._pc = None                # the preconditioner's v -> P^-1 v (False: none could be built)
+        self._pc_x = self._pc_a = None  # where it was built: state and gamma h
+        self._pc_its = 0               # iterations of the last solve
 
     # ------------------------------------------------------------------ history
     def history(self) -> dict:
@@ -108,6 +137,9 @@ class ROS2(Integrator):
         h = {"v_prev": self._pending[2].copy(), "dt_prev": float(self._dense[4]) if self._dense else 0.0}
         if self.h_next is not None:
             h["h_next"] = float(self.h_next)
+        h["pc_its"] = float(self._pc_its)
+        if self._pc_x is not None:
+            h.update(pc_x=self._pc_x.copy(), pc_a=float(self._pc_a))
         return h
 
     def restore(self, history: dict) -> None:
@@ -116,11 +148,18 @@ class ROS2(Integrator):
             self._pending = (None, None, np.array(history["v_prev"], dtype=np.float64))
             if history.get("h_next") is not None:
                 self.h_next = float(history["h_next"])
+            self._pc_its = int(history.get("pc_its") or 0)
+            if history.get("pc_x") is not None and history.get("pc_a") is not None:
+                # rebuilt where it was built, at the first solve
+                self._pc_x = np.array(history["pc_x"], dtype=np.float64)
+                self._pc_a = float(history["pc_a"])
 
     def reset(self) -> None:
         self.h_next = None
         self._pending = None
         self._dense = None
+        self._pc = self._pc_x = self._pc_a = None
+        self._pc_its = 0
 
     # ------------------------------------------------------------ step control
     def velocity_at(self, f, x, t):
@@ -148,13 +187,28 @@ class ROS2(Integrator):
         return v
 
     # --------------------------------------------------------------- the step
+    def _preconditioner(self, a: float):
+        """v -> P^-1 v for this solve, built again where the module docstring says, or None."""
+        if self.precondition is None or (self._pc_x is None and self._pc_its <= PC_START_ITERATIONS):
+            return None
+        if (self._pc_x is None or not 1.0 / PC_RATIO <= a / self._pc_a <= PC_RATIO
+                or self._pc_its > PC_REFRESH_ITERATIONS):
+            self._pc, self._pc_x, self._pc_a = None, self._x_step.copy(), a
+        if self._pc is None:
+            self._pc = self.precondition(self._pc_x, self._pc_a) or False
+        return self._pc or None
+
     def _solve(self, W, r, h: float):
-        """k solving (I - gamma h W) k = r, by GMRES from k = r."""
+        """k solving (I - gamma h W) k = r by GMRES, right-preconditioned by P^-1 (module
+        docstring) and started from k = P^-1 r (without P, from k = r)."""
         n = r.size
         shape = r.shape
         a = self.gamma * h
+        M = self._preconditioner(a)
 
         def matvec(v):
+            if M is not None:
+                v = M(v)
             v = np.asarray(v).reshape(shape)
             return (v - a * W(v)).ravel()
 
@@ -164,11 +218,17 @@ class ROS2(Integrator):
         def count(_):
             counter[0] += 1
 
-        # from the right-hand side: the stage k of a non-stiff mode is its velocity
-        k, info = gmres(op, r.ravel(), x0=r.ravel(), rtol=self.linear_rtol, atol=0.0,
+        # from the right-hand side: the stage k of a non-stiff mode is its velocity; the
+        # residual of (I - a W) P^-1 y = r is that of the unpreconditioned system
+        y, info = gmres(op, r.ravel(), x0=r.ravel(), rtol=self.linear_rtol, atol=0.0,
                         restart=RESTART, maxiter=MAX_ITERATIONS // RESTART + 1,
                         callback=count, callback_type="pr_norm")
+        k = y if M is None else M(y)
         self.krylov_iterations += counter[0]
+        self._pc_its = counter[0]
+        if info != 0 and M is not None and not np.array_equal(self._pc_x, self._x_step):
+            self._pc_x = None          # built at an earlier state: once more with a fresh one
+            return self._solve(W, r, h)
         if info != 0 or not np.all(np.isfinite(k)):
             raise InstabilityError(f"the linear solve of the implicit step did not converge "
                                    f"(GMRES, {counter[0]} iterations, relative residual "
@@ -180,6 +240,7 @@ class ROS2(Integrator):
         if self.stiff is None:
             raise RuntimeError(f"{type(self).__name__}.stiff (x -> (v -> W v)) is not set")
         x = np.asarray(x, dtype=np.float64)
+        self._x_step = x
         return x, self._velocity(f, x, t, keep=True), self.stiff(x)
 
     def step(self, f, x, t, h):

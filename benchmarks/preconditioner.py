@@ -1,0 +1,87 @@
+"""The implicit step's stage solves with and without the sparse preconditioner
+(capsule_fem.model.preconditioner) on the paper's heaviest case (C_kb0.2_lam5_Ca0.65_alpha30),
+per mesh level, measured in one run: wall and CPU seconds, GMRES iterations, preconditioner
+builds, and theta_bar, [eta] over the last ``--window`` time units.
+
+    .venv/bin/python benchmarks/preconditioner.py [--levels=3,4] [--t-end=20] [--window=5] \\
+        [--scheme=ros34pw2] [--tolerance=1e-4] [--work=/tmp/capsule_pc]
+
+Three rules per level: "off" (never built), "rule" (as shipped: built after a solve of more
+than PC_START_ITERATIONS iterations) and "always" (from the first solve).  Each level first
+runs to t = 0.2 (Numba's compile and cache load, not timed).  The ratios printed are "off"
+over each other rule, from the same process.  docs/reports/performance.md records what it
+printed, with the date and the machine.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+CASE = ROOT / "examples" / "paper" / "C_kb0.2_lam5_Ca0.65_alpha30.toml"
+RULES = {"off": 10 ** 9, "rule": None, "always": -1}
+
+
+def _run(level, scheme, tol, t_end, rule, work: Path, window: float) -> dict:
+    import capsule_fem.stepping.rosenbrock as ros
+    from capsule_fem.model.model import Model
+    from capsule_fem.model.scene import load_scene
+    from capsule_fem.post.rheology import stress_components
+    from capsule_fem.rundir.diagnostics import read_diagnostics
+    from capsule_fem.run.runner import run
+
+    shipped, build, builds = ros.PC_START_ITERATIONS, Model.stiff_preconditioner, [0]
+
+    def counted(self, state, a):
+        builds[0] += 1
+        return build(self, state, a)
+
+    ros.PC_START_ITERATIONS = shipped if RULES[rule] is None else RULES[rule]
+    Model.stiff_preconditioner = counted
+    scene = load_scene(CASE, [f"capsule.mesh_level={level}", f'time.scheme="{scheme}"',
+                              f"time.tolerance={tol!r}", f"time.t_end={t_end!r}",
+                              "output.vtk_every=0", "output.checkpoint_every=0"])
+    out = work / f"L{level}_{rule}"
+    try:
+        w0, c0 = time.perf_counter(), time.process_time()
+        s = run(scene, out, quiet=True, force=True)
+        wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    finally:
+        ros.PC_START_ITERATIONS, Model.stiff_preconditioner = shipped, build
+    d = read_diagnostics(out / "diagnostics.h5")
+    t = np.asarray(d["t"])
+    last = t >= t[-1] - window
+    stress = stress_components(np.asarray(d["particle_stress"]))
+    return {"level": level, "rule": rule, "wall_s": wall, "cpu_s": cpu, "steps": int(s["steps"]),
+            "krylov": int(s.get("krylov_iterations", 0)), "builds": builds[0],
+            "theta_bar": float(np.mean(np.asarray(d["theta_deg"])[last])),
+            "eta": float(np.mean(np.asarray(stress["intrinsic_viscosity"])[last]))}
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--levels", default="3,4")
+    p.add_argument("--t-end", type=float, default=20.0)
+    p.add_argument("--window", type=float, default=5.0)
+    p.add_argument("--scheme", default="ros34pw2")
+    p.add_argument("--tolerance", type=float, default=1e-4)
+    p.add_argument("--work", type=Path, default=Path("/tmp/capsule_pc"))
+    o = p.parse_args(argv)
+    for level in (int(v) for v in o.levels.split(",")):
+        _run(level, o.scheme, o.tolerance, 0.2, "always", o.work, 0.1)      # compile, not timed
+        rows = [_run(level, o.scheme, o.tolerance, o.t_end, rule, o.work, o.window) for rule in RULES]
+        base = rows[0]
+        print(f"level {level}, {o.scheme} {o.tolerance:g}, t = {o.t_end:g}")
+        print("| rule | wall s | CPU s | steps | GMRES its | builds | off / this (CPU) | theta_bar | [eta] |")
+        print("|---|--:|--:|--:|--:|--:|--:|--:|--:|")
+        for r in rows:
+            print(f"| {r['rule']} | {r['wall_s']:.1f} | {r['cpu_s']:.1f} | {r['steps']} | {r['krylov']} | "
+                  f"{r['builds']} | {base['cpu_s'] / r['cpu_s']:.2f} | {r['theta_bar']:.4f} | {r['eta']:.5f} |")
+        print()
+
+
+if __name__ == "__main__":
+    main()
