@@ -592,7 +592,7 @@ def _paper_rows() -> list[dict]:
         settled = r["status"] == "settled"
         theta = (f"{float(r['theta_bar_eq']):.1f} ± {float(r['theta_bar_eq_err']):.1f} deg"
                  if settled else f"no plateau by t = {float(r['t_end']):g}")
-        nodes = {"2": 162, "3": 642}[r["mesh_level"]]
+        nodes = 10 * 4 ** int(r["mesh_level"]) + 2      # the icosphere of that level
         out.append({
             "area": "paper case", "case": f"{r['case']} ({nodes} nodes)", "quantity": "orbit mode",
             "reference_value": r["paper_mode"], "reference": PAPER,

@@ -35,22 +35,27 @@ def _key(sc):
 def test_every_case_has_a_valid_scene_at_the_paper_resolution():
     # sweep_*.toml beside the scenes are sweep files (docs/guide/sweeps.md), not scenes
     scenes = {p.stem: load_scene(p) for p in sorted(PAPER.glob("*.toml")) if not p.stem.startswith("sweep_")}
-    level2 = {_key(s) for n, s in scenes.items() if s.capsule.mesh_level == 2 and not n.startswith("U_")}
+    level2 = {_key(s) for n, s in scenes.items() if s.capsule.mesh_level == 2 and n[:2] not in ("U_", "D_")}
     level3 = {_key(s) for s in scenes.values() if s.capsule.mesh_level == 3}
     want = {(kb, lam, ca, float(al)) for kb, lam, cas, als in CASES for ca, al in itertools.product(cas, als)}
     assert level2 == want
     assert level3 == {k for k in want if k[:3] in STARRED}
     for n, s in scenes.items():
-        # the paper's numerics (Section II): AR 2 prolate, Skalak C = 10, dt = 0.02 Ca l_min,
-        # [phi0, theta0] = [90, alpha]; c0 from the rest shape
+        # the paper's numerics (Section II): AR 2 prolate (AR 3 for its lambda = 6 snapshot
+        # cases, set D), Skalak C = 10, dt = 0.02 Ca l_min, [phi0, theta0] = [90, alpha]; c0
+        # from the rest shape
+        ar = 3.0 if n.startswith("D_") else 2.0
         assert (s.capsule.shape, s.capsule.aspect_ratio, s.membrane.law, s.membrane.skalak_C) == \
-            ("prolate", 2.0, "skalak", 10.0), n
+            ("prolate", ar, "skalak", 10.0), n
         assert s.time.dt_factor == 0.02 and s.capsule.orientation_deg[0] == 90.0, n
         assert s.membrane.spontaneous_curvature == "rest", n
         assert (s.capsule.mesh_level == 3) == n.endswith("_L3"), n
         assert s.output.dir == f"runs/paper/{n}", n
     u = [s for n, s in scenes.items() if n.startswith("U_")]
     assert len(u) == 1 and _key(u[0]) == (0.2, 5.0, 0.9, 60.0)
+    # the snapshot cases: Ca 0.6 (tumbling), 1.4 (precessing), 2.0 (rolling), lambda 6, alpha 75
+    d = {_key(s) for n, s in scenes.items() if n.startswith("D_")}
+    assert d == {(0.2, 6.0, ca, 75.0) for ca in (0.6, 1.4, 2.0)}
 
 
 def test_run_set_selection_and_dry_run(tmp_path, capsys):
@@ -58,7 +63,8 @@ def test_run_set_selection_and_dry_run(tmp_path, capsys):
     cases = rs.discover(PAPER)
     assert len(rs.select(["A"], cases)) == 8 and len(rs.select(["B"], cases)) == 4
     assert len(rs.select(["C"], cases)) == 20 and len(rs.select(["L3"], cases)) == 6
-    assert len(rs.select(["all"], cases)) == len(cases) == 39
+    assert len(rs.select(["D"], cases)) == 3
+    assert len(rs.select(["all"], cases)) == len(cases) == 42
     assert rs.select(["C_*Ca0.65_alpha30*"], cases) == ["C_kb0.2_lam5_Ca0.65_alpha30",
                                                          "C_kb0.2_lam5_Ca0.65_alpha30_L3"]
     with pytest.raises(SystemExit):

@@ -130,13 +130,15 @@ def test_paper_cases_are_the_reproduction_table(rows):
     for r in paper:
         name, nodes = re.fullmatch(r"(\S+) \((\d+) nodes\)", r["case"]).groups()
         s = source[name]
-        assert int(nodes) == {"2": 162, "3": 642}[s["mesh_level"]]
+        assert int(nodes) == 10 * 4 ** int(s["mesh_level"]) + 2    # icosphere level L
         assert r["reference_value"] == s["paper_mode"]
         assert r["measured_value"] == (s["mode"] if s["status"] == "settled" else "")
         assert (r["status"] == "pass") == (s["agrees"] == "yes"), r
     # the page's agreement sentence counts what the reproduction report counts
     counts = load_example_module(PAPER / "report.py").agreement_counts(list(source.values()))["face value"]
-    judged = [r for r in paper if r["case"].endswith("(162 nodes)") and r["status"] != "not settled"]
+    # (the AR 3 snapshot cases, set D, are not the paper's table and not in its count)
+    judged = [r for r in paper if r["case"].endswith("(162 nodes)") and r["status"] != "not settled"
+              and not r["case"].startswith("D_")]
     assert (sum(r["status"] == "pass" for r in judged), len(judged)) == counts
     assert f"{counts[0]} of the {counts[1]} settled cases" in PAGE.read_text()
 

@@ -63,6 +63,11 @@ PAPER = {
     ("C", 0.9): {"all": ("upper branch, intermediate (alpha 60 > alpha_c in (45, 60))", "precessing")},
     ("C", 1.0): {"all": ("0", "rolling")},
     ("C", 2.0): {"all": ("0", "rolling")},
+    # AR 3, lambda 6, alpha 75: the modes of the paper's time-sequence figures (tumbling at
+    # Ca 0.6, precessing at 1.4, rolling at 2.0); no theta_bar is given for them
+    ("D", 0.6): {"all": ("90", "tumbling")},
+    ("D", 1.4): {"all": ("between 0 and 90", "precessing")},
+    ("D", 2.0): {"all": ("0", "rolling")},
 }
 
 COLUMNS = ["model", "case", "set", "mesh_level", "capillary_number", "alpha_deg", "paper_theta_bar_eq", "paper_mode",
@@ -96,12 +101,14 @@ def model_label(scene) -> str:
     return "; ".join(diff) or FACE_VALUE
 
 
-def agreement_counts(rows) -> dict:
+def agreement_counts(rows, sets=None) -> dict:
     """model -> (cases on the paper's mode, cases judged): the 162-node cases only (the
-    paper's resolution), as in the report's summary."""
+    paper's resolution), of ``sets`` or, by default, of every set but D (the paper's table,
+    without the AR 3 snapshot cases), as in the report's summary."""
     out = {}
     for r in rows:
-        if str(r.get("mesh_level")) != "2" or r.get("agrees") not in ("yes", "no"):
+        in_sets = r.get("set") != "D" if sets is None else r.get("set") in sets
+        if str(r.get("mesh_level")) != "2" or r.get("agrees") not in ("yes", "no") or not in_sets:
             continue
         yes, n = out.get(r.get("model") or FACE_VALUE, (0, 0))
         out[r.get("model") or FACE_VALUE] = (yes + (r["agrees"] == "yes"), n + 1)
@@ -283,7 +290,7 @@ def main(argv=None) -> int:
     fresh = {(r["model"], r["case"]) for r in rows}
     rows += [r for r in read_table(out / "data" / "reproduction_table.csv") if (r["model"], r["case"]) not in fresh]
     root = roots[0]
-    order = {"A": 0, "B": 1, "C": 2, "U": 3}
+    order = {"A": 0, "B": 1, "C": 2, "U": 3, "D": 4}
     rows.sort(key=lambda r: (r["model"] != FACE_VALUE, r["model"], order.get(r["set"], 9), r["mesh_level"], r["capillary_number"], r["alpha_deg"],
                              r["case"]))
     (out / "data").mkdir(parents=True, exist_ok=True)
@@ -295,6 +302,8 @@ def main(argv=None) -> int:
                         for k in COLUMNS})
     for model, (yes, n) in agreement_counts(rows).items():
         print(f"agreement ({model}): {yes} of {n} judged 162-node cases on the paper's mode")
+    for model, (yes, n) in agreement_counts(rows, sets=("D",)).items():
+        print(f"agreement ({model}), AR 3 snapshot cases: {yes} of {n} on the paper's mode")
     md = markdown([r for r in rows if r["model"] == FACE_VALUE])
     others = sorted({r["model"] for r in rows} - {FACE_VALUE})
     if others:   # one table per other model, for the report's model section

@@ -9,6 +9,7 @@ SET is one of
     A    AR 2, kB 0.02, lambda 1, Ca in {0.08, 0.2, 0.7, 1.5}, alpha in {5, 85}   (8 runs)
     B    AR 2, kB 0.2,  lambda 1, Ca in {0.2, 1.5},  alpha in {5, 85}             (4 runs)
     C    AR 2, kB 0.2,  lambda 5, Ca in {0.2, 0.65, 0.8, 1.0, 2.0}, alpha in {5, 30, 60, 85} (20 runs)
+    D    AR 3, kB 0.2,  lambda 6, Ca in {0.6, 1.4, 2.0}, alpha 75: the snapshot cases  (3 runs)
     L3   the starred cases (Ca 0.08 of A, Ca 0.65 of C) at mesh level 3 (642 nodes)   (6 runs)
     U    the uniqueness test: Ca 0.9, alpha 60 (lambda 5, kB 0.2) until settled, then
          continued at Ca = 1.0 from its final state (``capsule-fem run ... --set
@@ -45,7 +46,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 from report import case_wall_s  # noqa: E402  (one rule for a case's cost: log or the run's own counter)
-SETS = ("A", "B", "C", "L3", "U", "all")
+SETS = ("A", "B", "C", "D", "L3", "U", "all")
 RESTART_CA = 1.0
 COLUMNS = ["case", "set", "mesh_level", "bending_modulus", "viscosity_ratio", "capillary_number", "alpha_deg",
            "status", "t_end", "settled", "t_settled", "theta_bar_eq", "theta_bar_eq_err", "theta_bar_last",
@@ -67,7 +68,7 @@ def select(tokens, cases: dict) -> list[str]:
             names = list(cases)
         elif tok == "L3":
             names = [n for n in cases if n.endswith("_L3")]
-        elif tok in ("A", "B", "C", "U"):
+        elif tok in ("A", "B", "C", "D", "U"):
             names = [n for n in cases if n.startswith(tok + "_") and not n.endswith("_L3")]
         else:
             names = fnmatch.filter(cases, tok)
