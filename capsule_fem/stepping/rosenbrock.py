@@ -67,13 +67,13 @@ RESTART = 40
 MAX_ITERATIONS = 400
 # the preconditioner is built again when gamma h leaves [1 / PC_RATIO, PC_RATIO] times the
 # gamma h it was built for, or after a solve of more than PC_REFRESH_ITERATIONS iterations
-# (a fresh one takes 2-5 at 642 and 2562 nodes on the paper's heaviest case; performance
-# report, section 21)
+# (with a fresh one the paper's heaviest case took 3-6 iterations at 642 nodes and 5-9 at
+# 2562; performance report, section 21)
 PC_RATIO = 1.5
 PC_REFRESH_ITERATIONS = 8
 # no preconditioner until a solve takes more than this: unaided, the stage solves of that case
-# took at most 10 iterations at 642 nodes (where the preconditioner made the run 5-10 % slower)
-# and 15 on average at 2562 nodes (where it made it 18 % faster)
+# took at most 9 iterations at 642 nodes (where a preconditioner made the run slower) and 15 on
+# average at 2562 nodes (where it made it faster; performance report, section 21)
 PC_START_ITERATIONS = 12
 
 
