@@ -166,10 +166,13 @@ def render(rows: list[dict]) -> str:
         sel = [r for r in rows if r["area"] == area]
         parts += ["", f"## {title}", "", intro, ""]
         if area == "paper case":
-            judged = [r for r in sel if r["case"].endswith("(162 nodes)") and r["status"] in ("pass", "differs")]
+            # the paper's table; its AR 3 snapshot cases (set D) are listed but not counted
+            judged = [r for r in sel if r["case"].endswith("(162 nodes)") and r["status"] in ("pass", "differs")
+                      and not r["case"].startswith("D_")]
             agree = sum(r["status"] == "pass" for r in judged)
-            parts += [f"At the paper's resolution (162 nodes) {agree} of the {len(judged)} settled cases reach the "
-                      "paper's orbit mode. No test reruns these cases; "
+            parts += [f"At the paper's resolution (162 nodes) {agree} of the {len(judged)} settled cases of its "
+                      "table reach the paper's orbit mode (the AR 3 snapshot cases, D_, are listed beside "
+                      "them). No test reruns these cases; "
                       f"{_test(sel[0]) if sel else ''} checks the recorded table's agreement count against the "
                       "report's. Measured values: " + (sel[0]["source"] if sel else "") + ".", ""]
             parts += _paper_table(sel)

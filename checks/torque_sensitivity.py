@@ -1,0 +1,141 @@
+#!/usr/bin/env python3
+"""How the loss of stability of the in-plane orbit (set C: AR 2, kB 0.2, lambda 5, under "sum")
+moves with the spurious rigid-body part of the pointwise bending load.
+
+    python checks/torque_sensitivity.py [--beta 0.25,0.5] [--ca 0.8,1,1.25,1.5,1.75]
+        [--theta0 86,89] [--t-probe 80] [--level 2] [--runs-root runs/torque]
+        [--csv docs/data/torque_sensitivity_samples.csv] [--csv-fit docs/data/torque_sensitivity_fit.csv]
+
+The balanced load is the pointwise Meyer load less its rigid-body part R (the net force and
+torque spread as a rigid motion would spread them; docs/theory.md, the bending load). Here the
+load is
+
+    f_beta = f_balanced + beta (f_pointwise - f_balanced) = f_pointwise - (1 - beta) R,
+
+so beta = 0 is the balanced load and beta = 1 the paper's raw one, and beta scales the net
+torque the load carries. For each (beta, Ca) probes start at theta0 near 90 deg and run to
+``--t-probe``; the drift rate of theta_bar (capsule_fem.drift.measure_probe, the first 10
+units dropped) against x = 90 - theta_bar is fitted by rate = a x + b x^3 through the probes
+(two probes: solved exactly, errors propagated from the probes' rate errors). a > 0: the plane
+is stable; b > 0 at the crossing: the loss is supercritical (a stable off-plane branch is born),
+b < 0: subcritical (checks/criticality_lambda5.py). The crossing a = 0 is interpolated linearly
+in Ca between the grid points where a changes sign. The runs are in-process (the load
+is replaced on the model the runner builds), one after the other, with ``ros34pw2`` at
+tolerance 1e-4.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENE = ROOT / "examples" / "paper" / "C_kb0.2_lam5_Ca0.8_alpha85.toml"
+
+
+def _floats(text):
+    return [float(v) for v in text.split(",") if v.strip()]
+
+
+def _mixed_builder(beta: float):
+    """build_model for the runner: the balanced scene's model with f_beta as its load."""
+    from capsule_fem.model.model import build_model
+
+    def build(scene):
+        model = build_model(scene)
+        raw = build_model(scene.model_copy(update={"membrane": scene.membrane.model_copy(
+            update={"bending_force": "pointwise"})}))
+        fb, fp = model.membrane.force_density, raw.membrane.force_density
+        model.membrane.force_density = lambda x, out=None: (lambda b: b + beta * (fp(x) - b))(fb(x))
+        return model
+    return build
+
+
+def probe(beta, ca, theta0, o) -> dict:
+    import capsule_fem.run.runner as runner
+    from capsule_fem.drift.probes import measure_probe
+    from capsule_fem.model.scene import load_scene
+
+    out = Path(o.runs_root) / f"beta{beta:g}_Ca{ca:g}_th{theta0:g}"
+    if not (out / "summary.json").is_file():
+        scene = load_scene(SCENE, [f"flow.capillary_number={ca}", f"capsule.orientation_deg=[90.0, {theta0}]",
+                                   f"capsule.mesh_level={o.level}", "membrane.mean_curvature_convention=sum",
+                                   'membrane.bending_force="balanced"', 'time.scheme="ros34pw2"',
+                                   "time.tolerance=1e-4", f"time.t_end={o.t_probe}", "output.vtk_every=0",
+                                   "output.checkpoint_every=0"])
+        build = runner.build_model
+        runner.build_model = _mixed_builder(beta)
+        try:
+            runner.run(scene, out, quiet=True, force=True)
+        finally:
+            runner.build_model = build
+    r = measure_probe(out, t_discard=10.0)["theta"]
+    return {"beta": beta, "capillary_number": ca, "theta0_deg": theta0, "theta_bar_deg": r["theta_bar_deg"],
+            "rate_deg_per_time": r["rate_deg_per_time"], "rate_err": r["rate_err"]}
+
+
+def fit(rows) -> dict:
+    """a, b of rate = a x + b x^3, x = 90 - theta_bar, weighted by 1 / rate_err^2, with their
+    errors from the probes' rate errors (two probes: the exact solution and its propagated
+    errors)."""
+    x = 90.0 - np.array([r["theta_bar_deg"] for r in rows])
+    w = 1.0 / np.array([r["rate_err"] for r in rows])
+    A = np.stack([x, x ** 3], axis=1) * w[:, None]
+    y = np.array([r["rate_deg_per_time"] for r in rows]) * w
+    (a, b), *_ = np.linalg.lstsq(A, y, rcond=None)
+    cov = np.linalg.inv(A.T @ A)
+    return {"a": float(a), "a_err": float(np.sqrt(cov[0, 0])), "b": float(b), "b_err": float(np.sqrt(cov[1, 1]))}
+
+
+def crossing(f0: dict, f1: dict, c0: float, c1: float) -> dict:
+    """Ca where a, linear in Ca between two grid points, is zero; b there; errors from a's and b's."""
+    a0, a1 = f0["a"], f1["a"]
+    s = a0 / (a0 - a1)
+    z = c0 + (c1 - c0) * s
+    dz0, dz1 = (c1 - c0) * -a1 / (a0 - a1) ** 2, (c1 - c0) * a0 / (a0 - a1) ** 2
+    b = f0["b"] + (f1["b"] - f0["b"]) * s
+    return {"crossing_ca": z, "crossing_err": float(np.hypot(dz0 * f0["a_err"], dz1 * f1["a_err"])),
+            "b_at_crossing": b, "b_err": float(np.hypot((1 - s) * f0["b_err"], s * f1["b_err"]))}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--beta", default="0.25,0.5")
+    p.add_argument("--ca", default="0.8,1,1.25,1.5,1.75")
+    p.add_argument("--theta0", default="86,89")
+    p.add_argument("--t-probe", type=float, default=80.0)
+    p.add_argument("--level", type=int, default=2)
+    p.add_argument("--runs-root", default="runs/torque")
+    p.add_argument("--csv", default=None, help="the probes (samples)")
+    p.add_argument("--csv-fit", default=None, help="the crossings per beta")
+    o = p.parse_args(argv)
+    rows, fits = [], []
+    for beta in _floats(o.beta):
+        grid = []
+        for ca in _floats(o.ca):
+            probes = [probe(beta, ca, th, o) for th in _floats(o.theta0)]
+            f = fit(probes)
+            rows += [{**r, "mesh_level": o.level} for r in probes]
+            grid.append((ca, f))
+            print(json.dumps({"beta": beta, "Ca": ca, **f}), flush=True)
+        zeros = [crossing(f0, f1, c0, c1) for (c0, f0), (c1, f1) in zip(grid, grid[1:]) if f0["a"] * f1["a"] < 0]
+        for z in zeros or [{}]:
+            fits.append({"beta": beta, "mesh_level": o.level, **z})
+        print(f"beta {beta:g}: " + ("; ".join(f"a = 0 at Ca {z['crossing_ca']:.3f} +- {z['crossing_err']:.3f}, "
+                                               f"b there {z['b_at_crossing']:+.2e} +- {z['b_err']:.1e}" for z in zeros)
+                                     or "no sign change of a on the grid"))
+    for path, table in ((o.csv, rows), (o.csv_fit, fits)):
+        if path:
+            keys = list(dict.fromkeys(k for r in table for k in r))
+            with open(path, "w", newline="") as fh:
+                w = csv.DictWriter(fh, fieldnames=keys)
+                w.writeheader()
+                w.writerows(table)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
