@@ -5,6 +5,7 @@ moves with the spurious rigid-body part of the pointwise bending load.
     python checks/torque_sensitivity.py [--beta 0.25,0.5] [--ca 0.8,1,1.25,1.5,1.75]
         [--theta0 86,89] [--t-probe 80] [--level 2] [--runs-root runs/torque]
         [--csv docs/data/torque_sensitivity_samples.csv] [--csv-fit docs/data/torque_sensitivity_fit.csv]
+        [--plot docs/images/torque_sensitivity.png]
 
 The balanced load is the pointwise Meyer load less its rigid-body part R (the net force and
 torque spread as a rigid motion would spread them; docs/theory.md, the bending load). Here the
@@ -101,6 +102,25 @@ def crossing(f0: dict, f1: dict, c0: float, c1: float) -> dict:
             "b_at_crossing": b, "b_err": float(np.hypot((1 - s) * f0["b_err"], s * f1["b_err"]))}
 
 
+def plot(fits, path) -> None:
+    """The crossing Ca against beta, with its errors and the paper's bracket (Ca 0.6-0.65)."""
+    from matplotlib.figure import Figure     # no pyplot: no global state, no display
+
+    rows = [f for f in fits if "crossing_ca" in f]
+    fig = Figure(figsize=(5.0, 3.4))
+    ax = fig.subplots()
+    ax.axhspan(0.6, 0.65, color="0.85", label="the paper's bracket, Ca 0.6-0.65")
+    ax.errorbar([f["beta"] for f in rows], [f["crossing_ca"] for f in rows],
+                yerr=[f["crossing_err"] for f in rows], fmt="o-", capsize=3,
+                label="our loss of the in-plane orbit")
+    ax.set_xlabel("beta: share of the pointwise load's rigid-body part")
+    ax.set_ylabel("Ca where the plane loses stability")
+    ax.set_title("AR 2, kB 0.2, lambda 5, \"sum\", 162 nodes", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--beta", default="0.25,0.5")
@@ -111,6 +131,7 @@ def main(argv=None) -> int:
     p.add_argument("--runs-root", default="runs/torque")
     p.add_argument("--csv", default=None, help="the probes (samples)")
     p.add_argument("--csv-fit", default=None, help="the crossings per beta")
+    p.add_argument("--plot", default=None, help="a picture of the crossings against beta (PNG)")
     o = p.parse_args(argv)
     rows, fits = [], []
     for beta in _floats(o.beta):
@@ -127,6 +148,8 @@ def main(argv=None) -> int:
         print(f"beta {beta:g}: " + ("; ".join(f"a = 0 at Ca {z['crossing_ca']:.3f} +- {z['crossing_err']:.3f}, "
                                                f"b there {z['b_at_crossing']:+.2e} +- {z['b_err']:.1e}" for z in zeros)
                                      or "no sign change of a on the grid"))
+    if o.plot:
+        plot(fits, o.plot)
     for path, table in ((o.csv, rows), (o.csv_fit, fits)):
         if path:
             keys = list(dict.fromkeys(k for r in table for k in r))
