@@ -17,9 +17,10 @@ mobility times the tangent stiffness of the membrane load, capsule_fem.model.mod
 stage's linear system is solved by GMRES (matrix-free, restarted; ``linear_rtol``) from its
 right-hand side (no dense matrix is formed), right-preconditioned when the caller also
 gives ``precondition``: a function (x, a) -> (v -> P^-1 v) approximating (I - a W)^-1 (for a
-capsule a sparse incomplete LU, capsule_fem.model.preconditioner).  The preconditioner is built at a step's start state and
-kept while it works: it is built again when a = gamma h has moved by more than PC_RATIO from
-its own, or when a solve took more than PC_REFRESH_ITERATIONS iterations.  Where it was built
+capsule a sparse incomplete LU, capsule_fem.model.preconditioner).  The preconditioner is
+built at a step's start state and kept while it works: it is built again when a = gamma h
+has moved by more than PC_RATIO from its own, or when a solve took more than
+PC_REFRESH_ITERATIONS iterations.  Where it was built
 (its state and a) and the last solve's iterations go into the history, so a resumed run builds
 the same one and stays bit for bit the run that was not interrupted.  A run starts without
 one and builds its first only after a solve of more than PC_START_ITERATIONS iterations: where
