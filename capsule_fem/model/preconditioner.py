@@ -23,7 +23,7 @@ from scipy.sparse.linalg import spilu
 from capsule_fem.membrane.tangent import SparsePlusLowRank, force_density_jacobian
 from capsule_fem.mesh.topology import edges
 
-__all__ = ["local_mobility_preconditioner", "LOCAL_MOBILITY", "ILU_DROP_TOL", "ILU_FILL_FACTOR"]
+__all__ = ["local_mobility_preconditioner", "mean_edge_length", "LOCAL_MOBILITY", "ILU_DROP_TOL", "ILU_FILL_FACTOR"]
 
 #: the local single-layer mobility per unit edge length, 1 / (8 pi): a least-squares fit of
 #: S K v against l K v over random v gave 1.00 to 1.15 times it at 642 and 2562 nodes, and
