@@ -248,6 +248,11 @@ class Model:
         um = interpolate_on_surface(nodes, self.triangles, u, state[n:])
         return np.vstack([w, um])
 
+    @property
+    def _stiff_scale(self) -> float:
+        """2 / ((1 + lambda) Ca): the single layer's weight in W (:meth:`stiff_jacobian`)."""
+        return 2.0 / (1.0 + self.viscosity_ratio) / self.capillary_number
+
     def stiff_jacobian(self, state):
         """The stiff part W of d(state velocity)/d(state) at ``state``, as a function
         v -> W v on (N, 3) arrays (the implicit step's matrix, capsule_fem.stepping.rosenbrock):
@@ -263,7 +268,7 @@ class Model:
         if self.is_drop:
             raise ValueError("the implicit step is for elastic capsules (law skalak or neo-hookean)")
         x = np.array(self.nodes(state), dtype=np.float64)
-        scale = 2.0 / (1.0 + self.viscosity_ratio) / self.capillary_number
+        scale = self._stiff_scale
         load, single_layer = self.membrane.force_density, self.solver.single_layer
         # central differences: a displacement of STIFF_FD_STEP (in units of a) at the node
         # that moves most, so truncation (~ step^2) and round-off (~ 1e-16 / step) stay below
@@ -283,8 +288,7 @@ class Model:
         from .preconditioner import local_mobility_preconditioner
 
         x = np.array(self.nodes(state), dtype=np.float64)
-        scale = 2.0 / (1.0 + self.viscosity_ratio) / self.capillary_number
-        return local_mobility_preconditioner(self.membrane, x, self.triangles, scale, a)
+        return local_mobility_preconditioner(self.membrane, x, self.triangles, self._stiff_scale, a)
 
     def project_markers(self, state) -> np.ndarray:
         """Drop only: put the separately tracked markers back onto the discrete surface
