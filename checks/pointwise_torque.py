@@ -4,11 +4,11 @@
     python checks/pointwise_torque.py RUN_DIR [RUN_DIR ...]
 
 For each run directory, the state of its checkpoint, with the run's scene but
-``membrane.bending_force = "pointwise"``: the nodal forces F_i (force density times the lumped
-P1 area), their torque T about the mean of the nodes, and T / (r sum |F_bend|) and
-T / (r sum |F|), r the largest distance of a node from that centre and F_bend = F - F_elastic
-the bending part (F_elastic from the same scene with ``bending_modulus = 0``). The elastic load
-is variational and the balanced load torque-free, so T is the pointwise bending load's own.
+``membrane.bending_force = "pointwise"``: the nodal forces F_i (``Membrane.nodal_forces``),
+their torque T about the mean of the nodes, and T / (r sum |F_bend|) and T / (r sum |F|), r
+the largest distance of a node from that centre and F_bend = F - F_elastic the bending part
+(F_elastic from the same scene with ``bending_modulus = 0``). The elastic load is variational
+and the balanced load torque-free, so T is the pointwise bending load's own.
 """
 from __future__ import annotations
 
@@ -24,10 +24,7 @@ from capsule_fem.rundir.checkpoint import load_checkpoint
 def nodal_forces(run_dir: str, overrides):
     model = build_model(load_scene(f"{run_dir}/scene.toml", overrides))
     x = np.array(model.nodes(np.asarray(load_checkpoint(f"{run_dir}/checkpoint.npz")["state"])))
-    tri = model.triangles
-    area = 0.5 * np.linalg.norm(np.cross(x[tri[:, 1]] - x[tri[:, 0]], x[tri[:, 2]] - x[tri[:, 0]]), axis=1)
-    lumped = np.bincount(tri.ravel(), np.repeat(area / 3.0, 3), len(x))
-    return x, model.membrane.force_density(x) * lumped[:, None]
+    return x, model.membrane.nodal_forces(x)
 
 
 def main(argv=None) -> int:

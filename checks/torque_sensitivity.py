@@ -29,16 +29,16 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from criticality_lambda5 import _floats, fit_odd_cubic  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "examples" / "paper" / "C_kb0.2_lam5_Ca0.8_alpha85.toml"
-
-
-def _floats(text):
-    return [float(v) for v in text.split(",") if v.strip()]
 
 
 def _mixed_builder(beta: float):
@@ -79,16 +79,11 @@ def probe(beta, ca, theta0, o) -> dict:
 
 
 def fit(rows) -> dict:
-    """a, b of rate = a x + b x^3, x = 90 - theta_bar, weighted by 1 / rate_err^2, with their
-    errors from the probes' rate errors (two probes: the exact solution and its propagated
-    errors)."""
-    x = 90.0 - np.array([r["theta_bar_deg"] for r in rows])
-    w = 1.0 / np.array([r["rate_err"] for r in rows])
-    A = np.stack([x, x ** 3], axis=1) * w[:, None]
-    y = np.array([r["rate_deg_per_time"] for r in rows]) * w
-    (a, b), *_ = np.linalg.lstsq(A, y, rcond=None)
-    cov = np.linalg.inv(A.T @ A)
-    return {"a": float(a), "a_err": float(np.sqrt(cov[0, 0])), "b": float(b), "b_err": float(np.sqrt(cov[1, 1]))}
+    """a, b of rate = a x + b x^3, x = 90 - theta_bar, with their errors
+    (:func:`criticality_lambda5.fit_odd_cubic`; two probes: the exact solution and its errors
+    propagated from the probes' rate errors)."""
+    return fit_odd_cubic([90.0 - r["theta_bar_deg"] for r in rows], [r["rate_deg_per_time"] for r in rows],
+                         [r["rate_err"] for r in rows])
 
 
 def crossing(f0: dict, f1: dict, c0: float, c1: float) -> dict:
