@@ -21,12 +21,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from _window import window_means  # noqa: E402  (theta_bar, [eta], N1 over the last units)
+
 CASE = ROOT / "examples" / "paper" / "C_kb0.2_lam5_Ca0.65_alpha30.toml"
 
 
@@ -39,26 +42,17 @@ def _scene(level: int, scheme: str, tol: float, t_end: float):
 
 
 def _run(level, scheme, tol, t_end, work: Path, window: float) -> dict:
-    from capsule_fem.post.rheology import stress_components
-    from capsule_fem.rundir.diagnostics import read_diagnostics
     from capsule_fem.run.runner import run
     out = work / f"L{level}_{scheme}_{tol:g}"
     w0, c0 = time.perf_counter(), time.process_time()
     s = run(_scene(level, scheme, tol, t_end), out, quiet=True, force=True)
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
-    d = read_diagnostics(out / "diagnostics.h5")
-    t = np.asarray(d["t"])
-    last = t >= t[-1] - window
-    stress = stress_components(np.asarray(d["particle_stress"]))
     limits = s.get("step_limits", {})
     capped = sum(v for k, v in limits.items() if k in ("shear", "bending", "max_dt"))
     return {"level": level, "scheme": scheme, "tolerance": tol, "wall_s": wall, "cpu_s": cpu,
             "steps": int(s["steps"]), "evaluations": int(s["velocity_evaluations_this_segment"]),
             "krylov_iterations": s.get("krylov_iterations"), "rejected": s.get("rejected_steps"),
-            "cap_fraction": capped / max(sum(limits.values()), 1),
-            "theta_bar": float(np.mean(np.asarray(d["theta_deg"])[last])),
-            "eta": float(np.mean(np.asarray(stress["intrinsic_viscosity"])[last])),
-            "N1": float(np.mean(np.asarray(stress["N1"])[last]))}
+            "cap_fraction": capped / max(sum(limits.values()), 1), **window_means(out, window)}
 
 
 def main(argv=None) -> None:

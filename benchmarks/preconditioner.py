@@ -15,12 +15,15 @@ printed, with the date and the machine.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from _window import window_means  # noqa: E402  (theta_bar, [eta], N1 over the last units)
+
 CASE = ROOT / "examples" / "paper" / "C_kb0.2_lam5_Ca0.65_alpha30.toml"
 RULES = {"off": 10 ** 9, "rule": None, "always": -1}
 
@@ -29,8 +32,6 @@ def _run(level, scheme, tol, t_end, rule, work: Path, window: float) -> dict:
     import capsule_fem.stepping.rosenbrock as ros
     from capsule_fem.model.model import Model
     from capsule_fem.model.scene import load_scene
-    from capsule_fem.post.rheology import stress_components
-    from capsule_fem.rundir.diagnostics import read_diagnostics
     from capsule_fem.run.runner import run
 
     shipped, build, builds = ros.PC_START_ITERATIONS, Model.stiff_preconditioner, [0]
@@ -51,14 +52,8 @@ def _run(level, scheme, tol, t_end, rule, work: Path, window: float) -> dict:
         wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     finally:
         ros.PC_START_ITERATIONS, Model.stiff_preconditioner = shipped, build
-    d = read_diagnostics(out / "diagnostics.h5")
-    t = np.asarray(d["t"])
-    last = t >= t[-1] - window
-    stress = stress_components(np.asarray(d["particle_stress"]))
     return {"level": level, "rule": rule, "wall_s": wall, "cpu_s": cpu, "steps": int(s["steps"]),
-            "krylov": int(s.get("krylov_iterations", 0)), "builds": builds[0],
-            "theta_bar": float(np.mean(np.asarray(d["theta_deg"])[last])),
-            "eta": float(np.mean(np.asarray(stress["intrinsic_viscosity"])[last]))}
+            "krylov": int(s.get("krylov_iterations", 0)), "builds": builds[0], **window_means(out, window)}
 
 
 def main(argv=None) -> None:
