@@ -14,14 +14,13 @@ printed, with the date and the machine.
 """
 from __future__ import annotations
 
-import argparse
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
+from _timing import case_parser, timed_case_run  # noqa: E402
 from _window import window_means  # noqa: E402  (theta_bar, [eta], N1 over the last units)
 
 CASE = ROOT / "examples" / "paper" / "C_kb0.2_lam5_Ca0.65_alpha30.toml"
@@ -31,8 +30,6 @@ RULES = {"off": 10 ** 9, "rule": None, "always": -1}
 def _run(level, scheme, tol, t_end, rule, work: Path, window: float) -> dict:
     import capsule_fem.stepping.rosenbrock as ros
     from capsule_fem.model.model import Model
-    from capsule_fem.model.scene import load_scene
-    from capsule_fem.run.runner import run
 
     shipped, build, builds = ros.PC_START_ITERATIONS, Model.stiff_preconditioner, [0]
 
@@ -42,14 +39,9 @@ def _run(level, scheme, tol, t_end, rule, work: Path, window: float) -> dict:
 
     ros.PC_START_ITERATIONS = shipped if RULES[rule] is None else RULES[rule]
     Model.stiff_preconditioner = counted
-    scene = load_scene(CASE, [f"capsule.mesh_level={level}", f'time.scheme="{scheme}"',
-                              f"time.tolerance={tol!r}", f"time.t_end={t_end!r}",
-                              "output.vtk_every=0", "output.checkpoint_every=0"])
     out = work / f"L{level}_{rule}"
     try:
-        w0, c0 = time.perf_counter(), time.process_time()
-        s = run(scene, out, quiet=True, force=True)
-        wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        s, wall, cpu = timed_case_run(CASE, level, scheme, tol, t_end, out)
     finally:
         ros.PC_START_ITERATIONS, Model.stiff_preconditioner = shipped, build
     return {"level": level, "rule": rule, "wall_s": wall, "cpu_s": cpu, "steps": int(s["steps"]),
@@ -57,14 +49,7 @@ def _run(level, scheme, tol, t_end, rule, work: Path, window: float) -> dict:
 
 
 def main(argv=None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--levels", default="3,4")
-    p.add_argument("--t-end", type=float, default=20.0)
-    p.add_argument("--window", type=float, default=5.0)
-    p.add_argument("--scheme", default="ros34pw2")
-    p.add_argument("--tolerance", type=float, default=1e-4)
-    p.add_argument("--work", type=Path, default=Path("/tmp/capsule_pc"))
-    o = p.parse_args(argv)
+    o = case_parser(__doc__, "3,4", "/tmp/capsule_pc").parse_args(argv)
     for level in (int(v) for v in o.levels.split(",")):
         _run(level, o.scheme, o.tolerance, 0.2, "always", o.work, 0.1)      # compile, not timed
         rows = [_run(level, o.scheme, o.tolerance, o.t_end, rule, o.work, o.window) for rule in RULES]

@@ -124,14 +124,21 @@ def _fixed_step(h, scheme):
 
 
 @pytest.mark.parametrize("scheme,order", [("ros34pw2", 3), ("ros2", 2)])
-def test_observed_order_on_a_capsule(tmp_path, scheme, order):
+def test_observed_order_on_a_capsule(tmp_path, monkeypatch, scheme, order):
     # the heavy case's parameters (AR 2, kB 0.2, lambda 5, Ca 0.65) at level 1, fixed steps
     # h = 1/8 ... 1/64 to t = 1: the Taylor deformation and theta at t = 1 converge at the
     # scheme's order: p = log2 |y(h) - y(h/2)| / |y(h/2) - y(h/4)| over the three finest steps
     # is at least the order less 0.5 (the margin pytential's convergence tests take for the
-    # pre-asymptotic range) and at most one above it (measured: 3.85 and 3.47 for ros34pw2,
-    # 1.92 and 1.67 for ros2; a higher-order term still comparable on this short interval
-    # can make the convergence look faster, never slower)
+    # pre-asymptotic range), and D's at most one above it (a higher-order term still
+    # comparable on this short interval can make the convergence look faster, never slower).
+    # Measured with the stage solves to 1e-8: D 3.21, theta 3.22 for ros34pw2; D 1.93 and
+    # theta 5.93 for ros2, whose theta error has a vanishing h^2 term on this case (hence no
+    # upper bound on theta).  The stage solves to 1e-8 because at the default relative
+    # residual of 1e-4 their error, not the step's, sets the differences between the two
+    # finest steps (measured: p 0.5 and 0.7 for ros34pw2): this tests the tableau on a
+    # capsule, not the solves
+    import capsule_fem.stepping.rosenbrock as ros
+    monkeypatch.setattr(ros, "LINEAR_RTOL", 1e-8)
     out = []
     for h in (1 / 8, 1 / 16, 1 / 32, 1 / 64):
         run(parse_scene(_fixed_step(h, scheme)), tmp_path / f"{h}", quiet=True)
@@ -139,7 +146,7 @@ def test_observed_order_on_a_capsule(tmp_path, scheme, order):
         out.append(np.array([d["taylor_deformation"][-1], d["theta_deg"][-1]]))
     d1, d2 = np.abs(out[1] - out[2]), np.abs(out[2] - out[3])
     p = np.log2(d1 / d2)
-    assert np.all(p > order - 0.5) and np.all(p < order + 1.0), (scheme, p)
+    assert np.all(p > order - 0.5) and p[0] < order + 1.0, (scheme, p)
 
 
 def test_agrees_with_abm4_within_the_time_error(tmp_path):
@@ -188,9 +195,9 @@ def test_stable_at_the_extremes_of_the_parameters(tmp_path, changes):
     assert s["rejected_steps"] <= 0.1 * s["steps"], s
 
 
-@pytest.mark.parametrize("scheme,level,tolerance", [("ros34pw2", 2, 1e-6), ("ros2", 1, 1e-4)])
+@pytest.mark.parametrize("scheme,level,tolerance", [("ros34pw2", 1, 3e-7), ("ros2", 1, 1e-4)])
 def test_a_refused_step_is_taken_again_shorter(tmp_path, scheme, level, tolerance):
-    # tolerances at which one step of the run is refused (measured: 1 of 175 and 1 of 2162):
+    # tolerances at which a few steps of the run are refused (measured: 2 of 301 and 1 of 2162):
     # the time loop takes it again at the shorter step and the run reaches its end
     s = run(parse_scene(_scene(level, time__scheme=scheme, time__tolerance=tolerance)), tmp_path, quiet=True)
     assert s["rejected_steps"] >= 1 and s["t_final"] == pytest.approx(1.0)
@@ -198,13 +205,12 @@ def test_a_refused_step_is_taken_again_shorter(tmp_path, scheme, level, toleranc
 
 def test_a_linear_solve_that_fails_stops_the_run_with_its_cause(tmp_path, monkeypatch, capsys):
     # the contract of every guard (docs/theory.md, "Guards"): exit 3, the cause named in one
-    # line, the last good state saved.  GMRES held to one iteration per restart, two restarts,
-    # cannot reach a relative residual of 1e-10 on a capsule's stiff system at a step of 1/8
+    # line, the last good state saved.  A stage solve held to one iteration cannot reach a
+    # relative residual of 1e-10 on a capsule's stiff system at a step of 1/8
     import capsule_fem.stepping.rosenbrock as ros
     from capsule_fem.cli.main import main
     from capsule_fem.model.scene import scene_to_toml
     monkeypatch.setattr(ros, "MAX_ITERATIONS", 1)
-    monkeypatch.setattr(ros, "RESTART", 1)
     monkeypatch.setattr(ros, "LINEAR_RTOL", 1e-10)
     scene = tmp_path / "s.toml"
     scene.write_text(scene_to_toml(parse_scene(_fixed_step(1 / 8, "ros34pw2"))))

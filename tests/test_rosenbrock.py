@@ -63,8 +63,10 @@ def _integrate(h, ratio=1.0, t_end=1.0, method=ROS2, linear_rtol=None):
 @pytest.mark.parametrize("ratio", [1.0, 3.0, 0.5])
 def test_order_two_for_any_w(ratio):
     # observed order between h/2 and h/4 (h mu down to -0.1, the asymptotic range), with W the
-    # Jacobian or a multiple of it: 2 to within 0.3
-    e1, e2, e3 = (_integrate(h, ratio) for h in (0.02, 0.01, 0.005))
+    # Jacobian or a multiple of it: 2 to within 0.3.  The stage solves to 1e-12: the order is
+    # the method's, with exact stages (at the default 1e-4 the solves' error, ~1e-4 of k per
+    # step, is as large as the step's at h = 0.005)
+    e1, e2, e3 = (_integrate(h, ratio, linear_rtol=1e-12) for h in (0.02, 0.01, 0.005))
     p = math.log2(e2 / e3)
     assert 1.7 < p < 2.3, (e1, e2, e3)
 
@@ -131,7 +133,6 @@ def test_history_round_trip_gives_the_same_next_step():
 def test_a_linear_solve_that_fails_is_an_instability_with_its_cause(monkeypatch):
     import capsule_fem.stepping.rosenbrock as ros
     monkeypatch.setattr(ros, "MAX_ITERATIONS", 1)
-    monkeypatch.setattr(ros, "RESTART", 1)
     rng = np.random.default_rng(1)
     A = rng.normal(size=(30, 30)) * 50.0
     integ = ROS2()

@@ -14,8 +14,10 @@ of f; for y' = mu y with W = mu / r its amplification factor tends, as h mu -> -
 need only capture the stiff part of the Jacobian to within a factor of a few.  The caller
 gives W as ``stiff(x)``: a function returning v -> W v at the state x (for a capsule the
 mobility times the tangent stiffness of the membrane load, capsule_fem.model.model).  Each
-stage's linear system is solved by GMRES (matrix-free, restarted; ``linear_rtol``) from its
-right-hand side (no dense matrix is formed), right-preconditioned when the caller also
+stage's linear system is solved matrix-free to the relative residual ``linear_rtol`` by GCR
+(capsule_fem.stepping.krylov) from its right-hand side (no dense matrix is formed), the
+stages of a step sharing their search directions (they share the matrix), and
+right-preconditioned when the caller also
 gives ``precondition``: a function (x, a) -> (v -> P^-1 v) approximating (I - a W)^-1 (for a
 capsule a sparse incomplete LU, capsule_fem.model.preconditioner).  The preconditioner is
 built at a step's start state and kept while it works: it is built again when a = gamma h
@@ -24,7 +26,7 @@ PC_REFRESH_ITERATIONS iterations.  Where it was built
 (its state and a) and the last solve's iterations go into the history, so a resumed run builds
 the same one and stays bit for bit the run that was not interrupted.  A run starts without
 one and builds its first only after a solve of more than PC_START_ITERATIONS iterations: where
-GMRES converges in a few iterations unaided (up to 642 nodes on the paper's cases) building
+the solve converges in a few iterations unaided (up to 642 nodes on the paper's cases) building
 and applying the factorisation costs more than it saves.
 
 Error control (``time.tolerance > 0``): the embedded first-order solution x_n + h k1
@@ -46,10 +48,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.sparse.linalg import LinearOperator, gmres
 
 from .adams import Integrator
 from .guards import InstabilityError
+from .krylov import KrylovFailure, RecyclingSolver
 
 __all__ = ["ROS2", "StepRejected", "GAMMA"]
 
@@ -60,11 +62,11 @@ SHRINK = 0.25
 REJECT = 2.0
 # the first step of an error-controlled run, in units of 1/gammadot, when no cap is smaller
 START_STEP = 1e-3
-# GMRES: relative residual of each stage's solve, restart length and most iterations.  On
-# the paper's heaviest case at 642 nodes (tolerance 3e-3, t = 10) 1e-4 gave theta_bar, [eta]
-# and N1 within 1e-6 of 1e-6's, with 2.2x fewer iterations (performance report, section 19)
-LINEAR_RTOL = 1e-4
-RESTART = 40
+# the stage solves: relative residual and most iterations (matrix products) of each.  GCR
+# stops as soon as the residual is under it (restarted GMRES overshoots), and on the paper's
+# heaviest case at 642 nodes (ros34pw2, tolerance 1e-4, t = 20) 1e-4 let the solves' error
+# into the error estimate: twice the steps of 3e-5 (performance report, section 22)
+LINEAR_RTOL = 3e-5
 MAX_ITERATIONS = 400
 # the preconditioner is built again when gamma h leaves [1 / PC_RATIO, PC_RATIO] times the
 # gamma h it was built for, or after a solve of more than PC_REFRESH_ITERATIONS iterations
@@ -121,13 +123,14 @@ class ROS2(Integrator):
         self.linear_rtol = LINEAR_RTOL
         self.tolerance = 0.0
         self.h_next = None
-        self.krylov_iterations = 0     # GMRES iterations over the run (all stages)
+        self.krylov_iterations = 0     # Krylov iterations over the run (all stages)
         self._pending = None           # (x, t, f(x, t)) to use as the next step's f_n
         self._dense = None             # (x_n, f_n, x_{n+1}, f_{n+1}, h) of the last step
         self._x_step = None            # the state the step in progress started from
         self._pc = None                # the preconditioner's v -> P^-1 v (False: none could be built)
         self._pc_x = self._pc_a = None  # where it was built: state and gamma h
         self._pc_its = 0               # iterations of the last solve
+        self._krylov = None            # (W, gamma h, RecyclingSolver) of the step in progress
 
     # ------------------------------------------------------------------ history
     def history(self) -> dict:
@@ -161,6 +164,7 @@ class ROS2(Integrator):
         self._dense = None
         self._pc = self._pc_x = self._pc_a = None
         self._pc_its = 0
+        self._krylov = None
 
     # ------------------------------------------------------------ step control
     def velocity_at(self, f, x, t):
@@ -200,41 +204,36 @@ class ROS2(Integrator):
         return self._pc or None
 
     def _solve(self, W, r, h: float):
-        """k solving (I - gamma h W) k = r by GMRES, right-preconditioned by P^-1 (module
-        docstring) and started from k = P^-1 r (without P, from k = r)."""
-        n = r.size
+        """k solving (I - gamma h W) k = r by GCR (capsule_fem.stepping.krylov), started from
+        k = r and from the directions the step's earlier stages found, right-preconditioned
+        by P^-1 (module docstring) where there is one."""
         shape = r.shape
         a = self.gamma * h
         M = self._preconditioner(a)
-
-        def matvec(v):
-            if M is not None:
-                v = M(v)
-            v = np.asarray(v).reshape(shape)
-            return (v - a * W(v)).ravel()
-
-        op = LinearOperator((n, n), matvec=matvec, dtype=np.float64)
-        counter = [0]
-
-        def count(_):
-            counter[0] += 1
-
-        # from the right-hand side: the stage k of a non-stiff mode is its velocity; the
-        # residual of (I - a W) P^-1 y = r is that of the unpreconditioned system
-        y, info = gmres(op, r.ravel(), x0=r.ravel(), rtol=self.linear_rtol, atol=0.0,
-                        restart=RESTART, maxiter=MAX_ITERATIONS // RESTART + 1,
-                        callback=count, callback_type="pr_norm")
-        k = y if M is None else M(y)
-        self.krylov_iterations += counter[0]
-        self._pc_its = counter[0]
-        if info != 0 and M is not None and not np.array_equal(self._pc_x, self._x_step):
+        try:
+            k, its = self._stage_solver(W, a, shape).solve(r, r, self.linear_rtol, MAX_ITERATIONS, M, 1)
+        except KrylovFailure as exc:
+            k, its = None, exc.iterations
+        self.krylov_iterations += its
+        self._pc_its = its
+        if k is None and M is not None and not np.array_equal(self._pc_x, self._x_step):
             self._pc_x = None          # built at an earlier state: once more with a fresh one
             return self._solve(W, r, h)
-        if info != 0 or not np.all(np.isfinite(k)):
+        if k is None or not np.all(np.isfinite(k)):
             raise InstabilityError(f"the linear solve of the implicit step did not converge "
-                                   f"(GMRES, {counter[0]} iterations, relative residual "
+                                   f"(GCR, {its} iterations, relative residual "
                                    f"{self.linear_rtol:g} not reached)", 0.0)
         return k.reshape(shape)
+
+    def _stage_solver(self, W, a: float, shape):
+        """The step's solver of (I - a W) k = r: one per step (W and a), so its stages share
+        their search directions; a retried step starts a new one."""
+        s = self._krylov
+        if s is None or s[0] is not W or s[1] != a:
+            def matvec(v):
+                return v - a * W(v.reshape(shape)).ravel()
+            s = self._krylov = (W, a, RecyclingSolver(matvec))
+        return s[2]
 
     def _begin(self, f, x, t):
         """The step's start: the state as floats, f_n and W at x_n."""
