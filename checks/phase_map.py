@@ -1,0 +1,232 @@
+#!/usr/bin/env python3
+"""The orbit-mode phase diagram over (Ca, lambda) from the stability of the two symmetric orbits.
+
+    python checks/phase_map.py [--scene examples/paper/D_AR3_kb0.2_lam6_Ca1.4_alpha75.toml]
+        [--lambdas 3,5,6] [--ca 0.4,0.6,0.8,1,1.4,2,3,4] [--convention sum] [--load balanced]
+        [--models sum:balanced,half-sum:balanced,...]
+        [--theta0-plane 86,89] [--theta0-axis 5] [--t-probe 80] [--level 2]
+        [--runs-root runs/phase_map] [--csv PATH] [--plot PATH] [--analyze-only]
+
+Two orbits exist for every parameter by symmetry: the in-plane orbit (theta = 90 deg,
+tumbling or swinging) and rolling about the vorticity axis (theta = 0). Their stability
+gives the mode a capsule settles in without running every initial orientation to t = 1000:
+
+* near the plane, probes from ``--theta0-plane`` run to ``--t-probe``; the drift rate of
+  theta_bar against x = 90 - theta_bar is fitted by rate = a x + b x^3
+  (checks/criticality_lambda5.py; two probes: solved exactly, errors propagated);
+  a > 0: the plane is stable;
+* near the axis, the map is odd in theta as well, so one probe from ``--theta0-axis`` gives
+  rate = -a0 theta_bar; a0 > 0: rolling is stable.
+
+A coefficient is called positive or negative only where it is more than two errors from
+zero (capsule_fem.drift.rate.SIGNIFICANCE), else *undetermined*. The modes:
+
+    plane stable,   axis unstable   in-plane    (tumbling or swinging, whatever the start)
+    plane unstable, axis stable     rolling     (whatever the start)
+    both unstable                   precessing  (an off-plane attractor between them)
+    both stable                     bistable    (in-plane or rolling, by the start)
+
+"bistable" can hide a third, precessing attractor between two unstable off-plane orbits;
+the probes do not look there (the drift maps of capsule_fem.drift do). Probes run in this
+process one after the other with ``ros34pw2`` at tolerance 1e-4 and are resumable: a probe
+directory with a summary.json is read, not run again.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from criticality_lambda5 import _floats, fit_odd_cubic  # noqa: E402
+from torque_sensitivity import crossing  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENE = ROOT / "examples" / "paper" / "D_AR3_kb0.2_lam6_Ca1.4_alpha75.toml"
+MODES = {(True, False): "in-plane", (False, True): "rolling", (False, False): "precessing",
+         (True, True): "bistable"}
+
+
+def probe(lam: float, ca: float, theta0: float, convention: str, load: str, o) -> dict:
+    """One probe from [phi0, theta0] to t_probe: theta_bar and its drift rate (deg, deg per unit time)."""
+    import capsule_fem.run.runner as runner
+    from capsule_fem.drift.probes import measure_probe
+    from capsule_fem.model.scene import load_scene
+
+    out = Path(o.runs_root) / f"{convention}_{load}" / f"lam{lam:g}_Ca{ca:g}_th{theta0:g}"
+    if not (out / "summary.json").is_file():
+        if o.analyze_only:
+            if (out / "last_good.npz").is_file():        # the guards stopped it
+                from capsule_fem.stepping.guards import InstabilityError
+                raise InstabilityError(f"the probe in {out} was stopped by a guard", float("nan"))
+            raise FileNotFoundError(out)
+        sets = [f"flow.capillary_number={ca}", f"flow.viscosity_ratio={lam}",
+                f"capsule.orientation_deg=[90.0, {theta0}]", f"capsule.mesh_level={o.level}",
+                f'membrane.bending_force="{load}"', 'time.scheme="ros34pw2"', "time.tolerance=1e-4",
+                f"time.t_end={o.t_probe}", "output.vtk_every=0", "output.checkpoint_every=0"]
+        if convention == "sum":
+            sets.append('membrane.mean_curvature_convention="sum"')
+        runner.run(load_scene(o.scene, sets), out, quiet=True, force=True)   # InstabilityError passes up
+    r = measure_probe(out, t_discard=10.0)["theta"]
+    return {"viscosity_ratio": lam, "capillary_number": ca, "theta0_deg": theta0,
+            "theta_bar_deg": r["theta_bar_deg"], "rate_deg_per_time": r["rate_deg_per_time"],
+            "rate_err": r["rate_err"]}
+
+
+def _sign(value: float, err: float) -> bool | None:
+    """True (> 0), False (< 0), or None (within two errors of zero)."""
+    from capsule_fem.drift.rate import SIGNIFICANCE
+    return None if abs(value) <= SIGNIFICANCE * err else value > 0
+
+
+def classify(plane: list[dict], axis: dict) -> dict:
+    """The stability coefficients a (plane) and a0 (axis), with errors, and the mode."""
+    f = fit_odd_cubic([90.0 - p["theta_bar_deg"] for p in plane], [p["rate_deg_per_time"] for p in plane],
+                      [p["rate_err"] for p in plane])
+    th = max(axis["theta_bar_deg"], 1e-12)
+    a0, a0_err = -axis["rate_deg_per_time"] / th, axis["rate_err"] / th
+    s_plane, s_axis = _sign(f["a"], f["a_err"]), _sign(a0, a0_err)
+    mode = "undetermined" if None in (s_plane, s_axis) else MODES[(s_plane, s_axis)]
+    return {"a": f["a"], "a_err": f["a_err"], "b": f["b"], "b_err": f["b_err"], "a0": a0, "a0_err": a0_err,
+            "axis_theta_bar_deg": axis["theta_bar_deg"], "mode": mode}
+
+
+COLOURS = {"in-plane": "tab:blue", "rolling": "tab:red", "precessing": "tab:green",
+           "bistable": "tab:purple", "undetermined": "0.6", "probe stopped": "k"}
+
+
+def plot(panels, path, title, paper=()) -> None:
+    """One panel per model ({label: rows}), each (Ca, lambda) point coloured by its mode; the
+    paper's cases as rings in the colour of the paper's mode."""
+    from matplotlib.figure import Figure     # no pyplot: no global state, no display
+    from matplotlib.ticker import NullFormatter
+
+    rows_all = [r for rows in panels.values() for r in rows]
+    cas = sorted({r["capillary_number"] for r in rows_all})
+    fig = Figure(figsize=(6.6, 0.9 + 1.9 * len(panels)))
+    axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0]
+    seen = set()
+    for ax, (label, rows) in zip(axes, panels.items()):
+        for mode, colour in COLOURS.items():
+            pts = [r for r in rows if r["mode"] == mode]
+            if pts:
+                ax.scatter([r["capillary_number"] for r in pts], [r["viscosity_ratio"] for r in pts], s=50,
+                           color=colour, label=None if mode in seen else mode, zorder=3)
+                seen.add(mode)
+        lams = sorted({r["viscosity_ratio"] for r in rows})
+        for ca, lam, mode in paper:
+            if lam in lams:
+                ax.scatter([ca], [lam], s=190, facecolors="none", edgecolors=COLOURS.get(mode, "k"),
+                           linewidths=1.8, zorder=2,
+                           label=None if "ring" in seen else "the paper's mode (ring)")
+                seen.add("ring")
+        ax.set_yticks(lams)
+        ax.set_ylim(min(lams) - 0.8, max(lams) + 0.8)
+        ax.set_ylabel("lambda")
+        ax.set_title(label, fontsize=8)
+    ax = axes[-1]
+    ax.set_xscale("log")
+    ax.set_xticks(cas)
+    ax.set_xticklabels([f"{c:g}" for c in cas])
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_xlabel("Ca")
+    fig.suptitle(title, fontsize=9)
+    fig.legend(fontsize=7, loc="center right")
+    fig.tight_layout(rect=(0, 0, 0.74, 1))
+    fig.savefig(path, dpi=120)
+
+
+def transitions(rows) -> list[dict]:
+    """Per (model, lambda): the Ca where the plane loses stability (a from + to -) and where
+    rolling gains it (a0 from - to +), each interpolated linearly in Ca between the grid
+    points where the sign changes (torque_sensitivity.crossing: errors from the two
+    coefficients').  Several sign changes give several rows."""
+    out = []
+    key = lambda r: (r["convention"], r["bending_force"], r["viscosity_ratio"])   # noqa: E731
+    for k in sorted({key(r) for r in rows}):
+        grid = sorted((r for r in rows if key(r) == k and "a" in r), key=lambda r: r["capillary_number"])
+        for name, coef in (("plane", "a"), ("axis", "a0")):
+            for r0, r1 in zip(grid, grid[1:]):
+                if r0[coef] * r1[coef] < 0:
+                    f0, f1 = ({"a": r[coef], "a_err": r[coef + "_err"], "b": 0.0, "b_err": 0.0} for r in (r0, r1))
+                    c = crossing(f0, f1, r0["capillary_number"], r1["capillary_number"])
+                    out.append({"convention": k[0], "bending_force": k[1], "viscosity_ratio": k[2], "orbit": name,
+                                "change": "loses stability" if r0[coef] > 0 else "gains stability",
+                                "ca_from": r0["capillary_number"], "ca_to": r1["capillary_number"],
+                                "crossing_ca": c["crossing_ca"], "crossing_err": c["crossing_err"]})
+    return out
+
+
+def _write_csv(path, rows) -> None:
+    cols = []
+    for r in rows:
+        cols += [k for k in r if k not in cols]
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=cols, restval="")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: f"{v:.6g}" if isinstance(v, float) else v for k, v in r.items()})
+    print("wrote", path)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    p.add_argument("--scene", type=Path, default=SCENE)
+    p.add_argument("--lambdas", type=_floats, default=[3.0, 5.0, 6.0])
+    p.add_argument("--ca", type=_floats, default=[0.4, 0.6, 0.8, 1.0, 1.4, 2.0, 3.0, 4.0])
+    p.add_argument("--convention", choices=["sum", "half-sum"], default="sum")
+    p.add_argument("--load", choices=["balanced", "pointwise", "variational"], default="balanced")
+    p.add_argument("--models", default=None,
+                   help="several models in one call, CONVENTION:LOAD,... (instead of --convention, --load)")
+    p.add_argument("--theta0-plane", dest="theta0_plane", type=_floats, default=[86.0, 89.0])
+    p.add_argument("--theta0-axis", dest="theta0_axis", type=float, default=5.0)
+    p.add_argument("--t-probe", dest="t_probe", type=float, default=80.0)
+    p.add_argument("--level", type=int, default=2)
+    p.add_argument("--runs-root", default="runs/phase_map")
+    p.add_argument("--csv", default=None, help="one row per (lambda, Ca): coefficients and mode")
+    p.add_argument("--csv-transitions", default=None, help="the Ca where each orbit's stability changes")
+    p.add_argument("--plot", default=None, help="the phase diagram (PNG)")
+    p.add_argument("--title", default=None)
+    p.add_argument("--paper", default="", help="the paper's cases to ring: CA:LAMBDA:MODE;...")
+    p.add_argument("--analyze-only", action="store_true")
+    o = p.parse_args(argv)
+    from capsule_fem.stepping.guards import InstabilityError
+    models = ([tuple(m.split(":")) for m in o.models.split(",")] if o.models else [(o.convention, o.load)])
+    rows, panels = [], {}
+    for convention, load in models:
+        base = {"convention": convention, "bending_force": load, "mesh_level": o.level}
+        name = '"half-sum" (face value)' if convention == "half-sum" else f'"{convention}"'
+        panel = panels.setdefault(f"{name}, {load} load", [])
+        for lam in o.lambdas:
+            for ca in o.ca:
+                key = {"viscosity_ratio": lam, "capillary_number": ca, **base}
+                try:
+                    plane = [probe(lam, ca, th, convention, load, o) for th in o.theta0_plane]
+                    axis = probe(lam, ca, o.theta0_axis, convention, load, o)
+                except FileNotFoundError as exc:
+                    print(f"{convention} {load} lambda {lam:g} Ca {ca:g}: no probe ({exc})", file=sys.stderr)
+                    continue
+                except InstabilityError as exc:      # a probe the guards stopped: a row that says so
+                    print(f"{convention} {load} lambda {lam:g} Ca {ca:g}: {exc}", file=sys.stderr)
+                    row = {**key, "mode": "probe stopped"}
+                else:
+                    row = {**key, **classify(plane, axis)}
+                rows.append(row)
+                panel.append(row)
+                print(json.dumps(row), flush=True)
+    if o.csv:
+        _write_csv(o.csv, rows)
+    if o.csv_transitions:
+        _write_csv(o.csv_transitions, transitions(rows))
+    if o.plot and rows:
+        paper = [(float(c), float(lm), m) for c, lm, m in (s.split(":") for s in o.paper.split(";") if s)]
+        plot({k: v for k, v in panels.items() if v}, o.plot, o.title or f"{o.scene.stem}, level {o.level}", paper)
+        print("wrote", o.plot)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
