@@ -142,7 +142,9 @@ def transitions(rows) -> list[dict]:
     """Per (model, lambda): the Ca where the plane loses stability (a from + to -) and where
     rolling gains it (a0 from - to +), each interpolated linearly in Ca between the grid
     points where the sign changes (torque_sensitivity.crossing: errors from the two
-    coefficients').  Several sign changes give several rows."""
+    coefficients', not the interpolation's), and the bracket between the nearest grid
+    points whose signs are significant (two errors).  Several sign changes give several
+    rows."""
     out = []
     key = lambda r: (r["convention"], r["bending_force"], r["viscosity_ratio"])   # noqa: E731
     for k in sorted({key(r) for r in rows}):
@@ -152,10 +154,18 @@ def transitions(rows) -> list[dict]:
                 if r0[coef] * r1[coef] < 0:
                     f0, f1 = ({"a": r[coef], "a_err": r[coef + "_err"], "b": 0.0, "b_err": 0.0} for r in (r0, r1))
                     c = crossing(f0, f1, r0["capillary_number"], r1["capillary_number"])
+                    before = r0[coef] > 0
+                    # the bracket by significant signs: the last point below with the old sign
+                    # at two errors, the first above with the new one (None: none on the grid)
+                    sig = [(r["capillary_number"], _sign(r[coef], r[coef + "_err"])) for r in grid]
+                    lo = [ca for ca, g in sig if ca <= r0["capillary_number"] and g is before]
+                    hi = [ca for ca, g in sig if ca >= r1["capillary_number"] and g is (not before)]
                     out.append({"convention": k[0], "bending_force": k[1], "viscosity_ratio": k[2], "orbit": name,
-                                "change": "loses stability" if r0[coef] > 0 else "gains stability",
+                                "change": "loses stability" if before else "gains stability",
                                 "ca_from": r0["capillary_number"], "ca_to": r1["capillary_number"],
-                                "crossing_ca": c["crossing_ca"], "crossing_err": c["crossing_err"]})
+                                "crossing_ca": c["crossing_ca"], "crossing_err": c["crossing_err"],
+                                "significant_from": max(lo) if lo else None,
+                                "significant_to": min(hi) if hi else None})
     return out
 
 
@@ -167,7 +177,7 @@ def _write_csv(path, rows) -> None:
         w = csv.DictWriter(fh, fieldnames=cols, restval="")
         w.writeheader()
         for r in rows:
-            w.writerow({k: f"{v:.6g}" if isinstance(v, float) else v for k, v in r.items()})
+            w.writerow({k: f"{v:.6g}" if isinstance(v, float) else ("" if v is None else v) for k, v in r.items()})
     print("wrote", path)
 
 

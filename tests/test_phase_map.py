@@ -49,5 +49,6 @@ def test_transitions_find_each_sign_change_on_the_grid(pm):
     assert out["plane"]["change"] == "loses stability"
     assert out["plane"]["crossing_ca"] == pytest.approx(2.5, rel=1e-6)
     assert (out["plane"]["ca_from"], out["plane"]["ca_to"]) == (2.0, 3.0)
+    assert (out["plane"]["significant_from"], out["plane"]["significant_to"]) == (2.0, 3.0)
     assert out["axis"]["change"] == "gains stability"
     assert out["axis"]["crossing_ca"] == pytest.approx(0.7, rel=1e-9)
