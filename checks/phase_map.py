@@ -138,6 +138,60 @@ def plot(panels, path, title, paper=()) -> None:
     fig.savefig(path, dpi=120)
 
 
+def unstable_orbits(drift_dirs) -> list[dict]:
+    """The off-symmetry fixed orbits (alpha_c) of drift maps (capsule-fem drift's drift.json):
+    Ca, theta_bar (deg) with its error, and stability."""
+    out = []
+    for d in drift_dirs:
+        res = json.loads((Path(d) / "drift.json").read_text())
+        ca = float(res["scene"]["capillary_number"] if "scene" in res else res["params"]["capillary_number"])
+        for f in res.get("fixed_points", []):
+            if f["source"] != "symmetry":
+                out.append({"capillary_number": ca, "theta_bar_deg": float(f["theta_bar_deg"]),
+                            "err_deg": float(f["err_deg"]), "stable": bool(f["stable"]), "map": Path(d).name})
+    return sorted(out, key=lambda r: r["capillary_number"])
+
+
+def plot_bifurcation(rows, orbits, lam, path, title, paper=()) -> None:
+    """theta_bar of the fixed orbits against Ca at one lambda: the plane and the axis drawn
+    solid where stable and dashed where not (by the probes' significant signs), the
+    off-symmetry orbits of the drift maps (open: unstable), the paper's modes on top."""
+    from matplotlib.figure import Figure     # no pyplot: no global state, no display
+    from matplotlib.ticker import NullFormatter
+
+    grid = sorted((r for r in rows if r["viscosity_ratio"] == lam and "a" in r), key=lambda r: r["capillary_number"])
+    fig = Figure(figsize=(5.6, 3.6))
+    ax = fig.subplots()
+    for theta, coef in ((90.0, "a"), (0.0, "a0")):
+        for r0, r1 in zip(grid, grid[1:]):
+            g = _sign(r0[coef], r0[coef + "_err"]), _sign(r1[coef], r1[coef + "_err"])
+            style = "-" if g == (True, True) else ("--" if g == (False, False) else ":")
+            ax.plot([r0["capillary_number"], r1["capillary_number"]], [theta, theta], style, color="k", lw=1.5)
+    ax.errorbar([o["capillary_number"] for o in orbits], [o["theta_bar_deg"] for o in orbits],
+                yerr=[o["err_deg"] for o in orbits], fmt="o--", mfc="none", color="tab:blue", capsize=3,
+                label="alpha_c (unstable, drift maps)")
+    for ca, plam, mode in paper:
+        if plam == lam:
+            ax.annotate(mode[0].upper(), (ca, 95), ha="center", fontsize=8, color="tab:red")
+    ax.plot([], [], "-", color="k", label="stable (probes)")
+    ax.plot([], [], "--", color="k", label="unstable (probes)")
+    ax.plot([], [], ":", color="k", label="changes, or unresolved, between")
+    if paper:
+        ax.plot([], [], " ", label="red letters: the paper's mode (T, P, R)")
+    ax.set_xscale("log")
+    cas = [r["capillary_number"] for r in grid]
+    ax.set_xticks(cas)
+    ax.set_xticklabels([f"{c:g}" for c in cas])
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_ylim(-5, 102)
+    ax.set_xlabel("Ca")
+    ax.set_ylabel("theta_bar of the fixed orbits (deg)")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7, loc="center right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
 def transitions(rows) -> list[dict]:
     """Per (model, lambda): the Ca where the plane loses stability (a from + to -) and where
     rolling gains it (a0 from - to +), each interpolated linearly in Ca between the grid
@@ -202,6 +256,11 @@ def main(argv=None) -> int:
     p.add_argument("--title", default=None)
     p.add_argument("--paper", default="", help="the paper's cases to ring: CA:LAMBDA:MODE;...")
     p.add_argument("--analyze-only", action="store_true")
+    p.add_argument("--drift-maps", default="", help="drift-map folders (capsule-fem drift --out) of one lambda, "
+                   "comma-separated, for --plot-bifurcation")
+    p.add_argument("--plot-bifurcation", default=None, metavar="LAMBDA:PNG",
+                   help="the fixed orbits against Ca at LAMBDA for the first model, with the drift maps' alpha_c")
+    p.add_argument("--csv-orbits", default=None, help="the drift maps' off-symmetry orbits (CSV)")
     o = p.parse_args(argv)
     from capsule_fem.stepping.guards import InstabilityError
     models = ([tuple(m.split(":")) for m in o.models.split(",")] if o.models else [(o.convention, o.load)])
@@ -231,6 +290,16 @@ def main(argv=None) -> int:
         _write_csv(o.csv, rows)
     if o.csv_transitions:
         _write_csv(o.csv_transitions, transitions(rows))
+    orbits = unstable_orbits([d for d in o.drift_maps.split(",") if d])
+    if o.csv_orbits and orbits:
+        _write_csv(o.csv_orbits, orbits)
+    if o.plot_bifurcation and rows:
+        lam, png = o.plot_bifurcation.split(":", 1)
+        first = next(iter(panels))
+        paper = [(float(c), float(lm), m) for c, lm, m in (s.split(":") for s in o.paper.split(";") if s)]
+        plot_bifurcation(panels[first], orbits, float(lam), png, f"{o.title or o.scene.stem}: {first}, lambda {lam}",
+                         paper)
+        print("wrote", png)
     if o.plot and rows:
         paper = [(float(c), float(lm), m) for c, lm, m in (s.split(":") for s in o.paper.split(";") if s)]
         plot({k: v for k, v in panels.items() if v}, o.plot, o.title or f"{o.scene.stem}, level {o.level}", paper)
