@@ -16,7 +16,8 @@ gives the mode a capsule settles in without running every initial orientation to
   (checks/criticality_lambda5.py; two probes: solved exactly, errors propagated);
   a > 0: the plane is stable;
 * near the axis, the map is odd in theta as well, so one probe from ``--theta0-axis`` gives
-  rate = -a0 theta_bar; a0 > 0: rolling is stable.
+  rate = -a0 theta_bar; a0 > 0: rolling is stable. A probe that leaves the axis
+  (theta_bar beyond AXIS_NEIGHBOURHOOD) counts as rolling unstable, whatever a0.
 
 A coefficient is called positive or negative only where it is more than two errors from
 zero (capsule_fem.drift.rate.SIGNIFICANCE), else *undetermined*. The modes:
@@ -45,6 +46,10 @@ from torque_sensitivity import crossing  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "examples" / "paper" / "D_AR3_kb0.2_lam6_Ca1.4_alpha75.toml"
+# an axis probe whose theta_bar (over t_probe, the transient dropped) is further than this from
+# the axis (deg) has left it: rolling is unstable from its start, and a0 (its rate over
+# theta_bar there) no longer describes the neighbourhood of the axis
+AXIS_NEIGHBOURHOOD = 30.0
 MODES = {(True, False): "in-plane", (False, True): "rolling", (False, False): "precessing",
          (True, True): "bistable"}
 
@@ -88,9 +93,12 @@ def classify(plane: list[dict], axis: dict) -> dict:
     th = max(axis["theta_bar_deg"], 1e-12)
     a0, a0_err = -axis["rate_deg_per_time"] / th, axis["rate_err"] / th
     s_plane, s_axis = _sign(f["a"], f["a_err"]), _sign(a0, a0_err)
+    left = th > AXIS_NEIGHBOURHOOD
+    if left:     # the probe did not stay near the axis: rolling is not where it went
+        s_axis = False
     mode = "undetermined" if None in (s_plane, s_axis) else MODES[(s_plane, s_axis)]
     return {"a": f["a"], "a_err": f["a_err"], "b": f["b"], "b_err": f["b_err"], "a0": a0, "a0_err": a0_err,
-            "axis_theta_bar_deg": axis["theta_bar_deg"], "mode": mode}
+            "axis_theta_bar_deg": axis["theta_bar_deg"], "axis_left": left, "mode": mode}
 
 
 COLOURS = {"in-plane": "tab:blue", "rolling": "tab:red", "precessing": "tab:green",
@@ -138,6 +146,15 @@ def plot(panels, path, title, paper=()) -> None:
     fig.savefig(path, dpi=120)
 
 
+def _coefficient(row, coef):
+    """(value, error) of a or a0 as a stability measure: a0 of an axis probe that left the
+    axis counts as negative (rolling unstable; classify)."""
+    v, e = row[coef], row[coef + "_err"]
+    if coef == "a0" and row.get("axis_left") in (True, "True"):
+        v = -abs(v) - 3.0 * e - 1e-300
+    return v, e
+
+
 def unstable_orbits(drift_dirs) -> list[dict]:
     """The off-symmetry fixed orbits (alpha_c) of drift maps (capsule-fem drift's drift.json):
     Ca, theta_bar (deg) with its error, and stability."""
@@ -164,7 +181,7 @@ def plot_bifurcation(rows, orbits, lam, path, title, paper=()) -> None:
     ax = fig.subplots()
     for theta, coef in ((90.0, "a"), (0.0, "a0")):
         for r0, r1 in zip(grid, grid[1:]):
-            g = _sign(r0[coef], r0[coef + "_err"]), _sign(r1[coef], r1[coef + "_err"])
+            g = _sign(*_coefficient(r0, coef)), _sign(*_coefficient(r1, coef))
             style = "-" if g == (True, True) else ("--" if g == (False, False) else ":")
             ax.plot([r0["capillary_number"], r1["capillary_number"]], [theta, theta], style, color="k", lw=1.5)
     ax.errorbar([o["capillary_number"] for o in orbits], [o["theta_bar_deg"] for o in orbits],
@@ -205,13 +222,16 @@ def transitions(rows) -> list[dict]:
         grid = sorted((r for r in rows if key(r) == k and "a" in r), key=lambda r: r["capillary_number"])
         for name, coef in (("plane", "a"), ("axis", "a0")):
             for r0, r1 in zip(grid, grid[1:]):
-                if r0[coef] * r1[coef] < 0:
-                    f0, f1 = ({"a": r[coef], "a_err": r[coef + "_err"], "b": 0.0, "b_err": 0.0} for r in (r0, r1))
+                (v0, e0), (v1, e1) = _coefficient(r0, coef), _coefficient(r1, coef)
+                if v0 * v1 < 0:
+                    f0, f1 = ({"a": v, "a_err": e, "b": 0.0, "b_err": 0.0} for v, e in ((v0, e0), (v1, e1)))
                     c = crossing(f0, f1, r0["capillary_number"], r1["capillary_number"])
-                    before = r0[coef] > 0
+                    if coef == "a0" and any(r.get("axis_left") in (True, "True") for r in (r0, r1)):
+                        c = {"crossing_ca": None, "crossing_err": None}    # no a0 to interpolate
+                    before = v0 > 0
                     # the bracket by significant signs: the last point below with the old sign
                     # at two errors, the first above with the new one (None: none on the grid)
-                    sig = [(r["capillary_number"], _sign(r[coef], r[coef + "_err"])) for r in grid]
+                    sig = [(r["capillary_number"], _sign(*_coefficient(r, coef))) for r in grid]
                     lo = [ca for ca, g in sig if ca <= r0["capillary_number"] and g is before]
                     hi = [ca for ca, g in sig if ca >= r1["capillary_number"] and g is (not before)]
                     out.append({"convention": k[0], "bending_force": k[1], "viscosity_ratio": k[2], "orbit": name,

@@ -36,6 +36,15 @@ def test_the_mode_follows_the_signs_of_the_two_coefficients(pm, a, a0, mode):
     assert c["a"] == pytest.approx(a, rel=1e-6, abs=1e-12) and c["a0"] == pytest.approx(a0, rel=1e-9)
 
 
+def test_an_axis_probe_that_left_the_axis_means_rolling_is_unstable(pm):
+    # a probe from theta0 5 whose theta_bar is 60 deg went away from rolling, whatever the sign
+    # of its slow drift there
+    plane, axis = _probes(2e-3, -1e-5, 1e-3)
+    axis = {**axis, "theta_bar_deg": 60.0, "rate_deg_per_time": -0.06}
+    c = pm.classify(plane, axis)
+    assert c["axis_left"] and c["mode"] == "in-plane"
+
+
 def test_transitions_find_each_sign_change_on_the_grid(pm):
     # a linear in Ca through zero at Ca 2.5 (plane lost), a0 through zero at Ca 0.7 (rolling
     # gained): both crossings come back to rounding, and nothing else
