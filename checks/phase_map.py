@@ -150,7 +150,7 @@ def _coefficient(row, coef):
     """(value, error) of a or a0 as a stability measure: a0 of an axis probe that left the
     axis counts as negative (rolling unstable; classify)."""
     v, e = row[coef], row[coef + "_err"]
-    if coef == "a0" and row.get("axis_left") in (True, "True"):
+    if coef == "a0" and row.get("axis_left"):
         v = -abs(v) - 3.0 * e - 1e-300
     return v, e
 
@@ -226,7 +226,7 @@ def transitions(rows) -> list[dict]:
                 if v0 * v1 < 0:
                     f0, f1 = ({"a": v, "a_err": e, "b": 0.0, "b_err": 0.0} for v, e in ((v0, e0), (v1, e1)))
                     c = crossing(f0, f1, r0["capillary_number"], r1["capillary_number"])
-                    if coef == "a0" and any(r.get("axis_left") in (True, "True") for r in (r0, r1)):
+                    if coef == "a0" and any(r.get("axis_left") for r in (r0, r1)):
                         c = {"crossing_ca": None, "crossing_err": None}    # no a0 to interpolate
                     before = v0 > 0
                     # the bracket by significant signs: the last point below with the old sign
