@@ -146,13 +146,16 @@ def plot(panels, path, title, paper=()) -> None:
     fig.savefig(path, dpi=120)
 
 
-def _coefficient(row, coef):
-    """(value, error) of a or a0 as a stability measure: a0 of an axis probe that left the
-    axis counts as negative (rolling unstable; classify)."""
-    v, e = row[coef], row[coef + "_err"]
-    if coef == "a0" and row.get("axis_left"):
-        v = -abs(v) - 3.0 * e - 1e-300
-    return v, e
+def _left(row, coef) -> bool:
+    """Whether ``coef`` is a0 of an axis probe that left the axis (classify): rolling unstable,
+    and no a0 that describes the axis's neighbourhood."""
+    return coef == "a0" and bool(row.get("axis_left"))
+
+
+def _stable(row, coef) -> bool | None:
+    """The orbit's stability from a (plane) or a0 (axis): its sign at two errors, None within
+    them; an axis probe that left the axis is unstable."""
+    return False if _left(row, coef) else _sign(row[coef], row[coef + "_err"])
 
 
 def unstable_orbits(drift_dirs) -> list[dict]:
@@ -161,7 +164,7 @@ def unstable_orbits(drift_dirs) -> list[dict]:
     out = []
     for d in drift_dirs:
         res = json.loads((Path(d) / "drift.json").read_text())
-        ca = float(res["scene"]["capillary_number"] if "scene" in res else res["params"]["capillary_number"])
+        ca = float(res["scene"]["capillary_number"])
         for f in res.get("fixed_points", []):
             if f["source"] != "symmetry":
                 out.append({"capillary_number": ca, "theta_bar_deg": float(f["theta_bar_deg"]),
@@ -181,7 +184,7 @@ def plot_bifurcation(rows, orbits, lam, path, title, paper=()) -> None:
     ax = fig.subplots()
     for theta, coef in ((90.0, "a"), (0.0, "a0")):
         for r0, r1 in zip(grid, grid[1:]):
-            g = _sign(*_coefficient(r0, coef)), _sign(*_coefficient(r1, coef))
+            g = _stable(r0, coef), _stable(r1, coef)
             style = "-" if g == (True, True) else ("--" if g == (False, False) else ":")
             ax.plot([r0["capillary_number"], r1["capillary_number"]], [theta, theta], style, color="k", lw=1.5)
     ax.errorbar([o["capillary_number"] for o in orbits], [o["theta_bar_deg"] for o in orbits],
@@ -221,17 +224,19 @@ def transitions(rows) -> list[dict]:
     for k in sorted({key(r) for r in rows}):
         grid = sorted((r for r in rows if key(r) == k and "a" in r), key=lambda r: r["capillary_number"])
         for name, coef in (("plane", "a"), ("axis", "a0")):
-            for r0, r1 in zip(grid, grid[1:]):
-                (v0, e0), (v1, e1) = _coefficient(r0, coef), _coefficient(r1, coef)
-                if v0 * v1 < 0:
-                    f0, f1 = ({"a": v, "a_err": e, "b": 0.0, "b_err": 0.0} for v, e in ((v0, e0), (v1, e1)))
-                    c = crossing(f0, f1, r0["capillary_number"], r1["capillary_number"])
-                    if coef == "a0" and any(r.get("axis_left") for r in (r0, r1)):
+            # the sign of each point's coefficient, significant or not (left the axis: -)
+            positive = [r[coef] > 0 and not _left(r, coef) for r in grid]
+            for (r0, p0), (r1, p1) in zip(zip(grid, positive), zip(grid[1:], positive[1:])):
+                if p0 != p1:
+                    if _left(r0, coef) or _left(r1, coef):
                         c = {"crossing_ca": None, "crossing_err": None}    # no a0 to interpolate
-                    before = v0 > 0
+                    else:
+                        f0, f1 = ({"a": r[coef], "a_err": r[coef + "_err"], "b": 0.0, "b_err": 0.0} for r in (r0, r1))
+                        c = crossing(f0, f1, r0["capillary_number"], r1["capillary_number"])
+                    before = p0
                     # the bracket by significant signs: the last point below with the old sign
                     # at two errors, the first above with the new one (None: none on the grid)
-                    sig = [(r["capillary_number"], _sign(*_coefficient(r, coef))) for r in grid]
+                    sig = [(r["capillary_number"], _stable(r, coef)) for r in grid]
                     lo = [ca for ca, g in sig if ca <= r0["capillary_number"] and g is before]
                     hi = [ca for ca, g in sig if ca >= r1["capillary_number"] and g is (not before)]
                     out.append({"convention": k[0], "bending_force": k[1], "viscosity_ratio": k[2], "orbit": name,
@@ -313,15 +318,14 @@ def main(argv=None) -> int:
     orbits = unstable_orbits([d for d in o.drift_maps.split(",") if d])
     if o.csv_orbits and orbits:
         _write_csv(o.csv_orbits, orbits)
+    paper = [(float(c), float(lm), m) for c, lm, m in (s.split(":") for s in o.paper.split(";") if s)]
     if o.plot_bifurcation and rows:
         lam, png = o.plot_bifurcation.split(":", 1)
         first = next(iter(panels))
-        paper = [(float(c), float(lm), m) for c, lm, m in (s.split(":") for s in o.paper.split(";") if s)]
         plot_bifurcation(panels[first], orbits, float(lam), png, f"{o.title or o.scene.stem}: {first}, lambda {lam}",
                          paper)
         print("wrote", png)
     if o.plot and rows:
-        paper = [(float(c), float(lm), m) for c, lm, m in (s.split(":") for s in o.paper.split(";") if s)]
         plot({k: v for k, v in panels.items() if v}, o.plot, o.title or f"{o.scene.stem}, level {o.level}", paper)
         print("wrote", o.plot)
     return 0

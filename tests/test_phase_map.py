@@ -61,3 +61,19 @@ def test_transitions_find_each_sign_change_on_the_grid(pm):
     assert (out["plane"]["significant_from"], out["plane"]["significant_to"]) == (2.0, 3.0)
     assert out["axis"]["change"] == "gains stability"
     assert out["axis"]["crossing_ca"] == pytest.approx(0.7, rel=1e-9)
+
+
+def test_an_axis_probe_that_left_the_axis_is_a_change_with_no_interpolated_crossing(pm):
+    # rolling stable at Ca 1 and 2 (a0 > 0), then the axis probe at Ca 3 leaves the axis
+    # (theta_bar 60): rolling loses stability between 2 and 3, and a0 there describes no
+    # neighbourhood of the axis, so nothing is interpolated
+    rows = []
+    for ca, th in ((1.0, 3.0), (2.0, 3.0), (3.0, 60.0)):
+        plane, axis = _probes(2e-3, -1e-5, 1e-3)
+        axis = {**axis, "theta_bar_deg": th, "rate_deg_per_time": -1e-3 * th}
+        rows.append({"convention": "sum", "bending_force": "balanced", "viscosity_ratio": 5.0,
+                     "capillary_number": ca, **pm.classify(plane, axis)})
+    (t,) = [t for t in pm.transitions(rows) if t["orbit"] == "axis"]
+    assert t["change"] == "loses stability" and (t["ca_from"], t["ca_to"]) == (2.0, 3.0)
+    assert t["crossing_ca"] is None
+    assert (t["significant_from"], t["significant_to"]) == (2.0, 3.0)
