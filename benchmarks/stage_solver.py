@@ -29,35 +29,37 @@ from _timing import case_parser, timed_case_run  # noqa: E402
 from _window import window_means  # noqa: E402  (theta_bar, [eta], N1 over the last units)
 
 CASE = ROOT / "examples" / "paper" / "C_kb0.2_lam5_Ca0.65_alpha30.toml"
-GMRES_RTOL = [1e-4]
 
 
-def _gmres_solve(self, W, r, h):
-    """The baseline: each stage by restarted GMRES (restart 40), right-preconditioned."""
+def _gmres_solve(rtol: float):
+    """The baseline, as a ROS2._solve: each stage by restarted GMRES (restart 40) to ``rtol``,
+    right-preconditioned."""
     from scipy.sparse.linalg import LinearOperator, gmres
 
     import capsule_fem.stepping.rosenbrock as ros
 
-    shape, a = r.shape, self.gamma * h
-    M = self._preconditioner(a)
+    def solve(self, W, r, h):
+        shape, a = r.shape, self.gamma * h
+        M = self._preconditioner(a)
 
-    def matvec(v):
-        v = np.asarray(M(v) if M is not None else v).reshape(shape)
-        return (v - a * W(v)).ravel()
+        def matvec(v):
+            v = np.asarray(M(v) if M is not None else v).reshape(shape)
+            return (v - a * W(v)).ravel()
 
-    its = [0]
-    y, info = gmres(LinearOperator((r.size, r.size), matvec=matvec, dtype=np.float64), r.ravel(),
-                    x0=r.ravel(), rtol=GMRES_RTOL[0], atol=0.0, restart=40,
-                    maxiter=ros.MAX_ITERATIONS // 40 + 1, callback=lambda _: its.__setitem__(0, its[0] + 1),
-                    callback_type="pr_norm")
-    if info != 0:
-        raise ros.InstabilityError("GMRES did not converge", 0.0)
-    self.krylov_iterations += its[0]
-    self._pc_its = its[0]
-    return (y if M is None else M(y)).reshape(shape)
+        its = [0]
+        y, info = gmres(LinearOperator((r.size, r.size), matvec=matvec, dtype=np.float64), r.ravel(),
+                        x0=r.ravel(), rtol=rtol, atol=0.0, restart=40,
+                        maxiter=ros.MAX_ITERATIONS // 40 + 1, callback=lambda _: its.__setitem__(0, its[0] + 1),
+                        callback_type="pr_norm")
+        if info != 0:
+            raise ros.InstabilityError("GMRES did not converge", 0.0)
+        self.krylov_iterations += its[0]
+        self._pc_its = its[0]
+        return (y if M is None else M(y)).reshape(shape)
+    return solve
 
 
-def _run(level, scheme, tol, t_end, solver, work: Path, window: float) -> dict:
+def _run(level, scheme, tol, t_end, solver, work: Path, window: float, gmres_rtol: float) -> dict:
     import capsule_fem.stepping.rosenbrock as ros
     from capsule_fem.model.model import Model
 
@@ -72,7 +74,7 @@ def _run(level, scheme, tol, t_end, solver, work: Path, window: float) -> dict:
         return apply
 
     if solver == "gmres":
-        ros.ROS2._solve = _gmres_solve
+        ros.ROS2._solve = _gmres_solve(gmres_rtol)
     Model.stiff_jacobian = counted
     out = work / f"L{level}_{solver}"
     try:
@@ -88,12 +90,12 @@ def main(argv=None) -> None:
     p = case_parser(__doc__, "2,3", "/tmp/capsule_stage")
     p.add_argument("--gmres-rtol", type=float, default=1e-4)
     o = p.parse_args(argv)
-    GMRES_RTOL[0] = o.gmres_rtol
     import capsule_fem.stepping.rosenbrock as ros
     for level in (int(v) for v in o.levels.split(",")):
         for solver in ("gmres", "gcr"):                                  # compile, not timed
-            _run(level, o.scheme, o.tolerance, 0.2, solver, o.work, 0.1)
-        rows = [_run(level, o.scheme, o.tolerance, o.t_end, s, o.work, o.window) for s in ("gmres", "gcr")]
+            _run(level, o.scheme, o.tolerance, 0.2, solver, o.work, 0.1, o.gmres_rtol)
+        rows = [_run(level, o.scheme, o.tolerance, o.t_end, s, o.work, o.window, o.gmres_rtol)
+                for s in ("gmres", "gcr")]
         base = rows[0]
         print(f"level {level}, {o.scheme} {o.tolerance:g}, t = {o.t_end:g}; stage residual GMRES "
               f"{o.gmres_rtol:g}, GCR {ros.LINEAR_RTOL:g}")
